@@ -1,0 +1,1 @@
+"""MJX environments: the reacher arm among obstacles and the hexapod walker."""

@@ -1,0 +1,44 @@
+"""Process-level JAX/XLA settings that must be applied before JAX starts its backends.
+
+Entry points (the CLI, benchmarks, tests and notebooks) call :func:`configure` first thing. Library
+modules never change process state on import.
+"""
+
+import os
+import sys
+import warnings
+
+# With XLA's default CPU fusion emitters, MJX kinematics of a 9-body chain takes seconds per step
+# on the CPU; without them, milliseconds (tests/test_platform.py keeps this measured).
+CPU_XLA_FLAG = "--xla_cpu_use_fusion_emitters=false"
+
+
+def _backends_started() -> bool:
+    xla_bridge = sys.modules.get("jax._src.xla_bridge")
+    return bool(xla_bridge is not None and getattr(xla_bridge, "_backends", None))
+
+
+def configure(*, compilation_cache: str | None = None) -> None:
+    """Applies the CPU XLA flag and, optionally, JAX's persistent compilation cache.
+
+    Args:
+      compilation_cache: a directory for JAX's persistent compilation cache, or None for none.
+
+    The flag only takes effect if JAX has not yet created its CPU backend; a warning says so
+    otherwise.
+    """
+    flags = os.environ.get("XLA_FLAGS", "")
+    if CPU_XLA_FLAG not in flags:
+        if _backends_started():
+            warnings.warn(
+                f"JAX backends already started; {CPU_XLA_FLAG} not applied. Call "
+                "mjx_affordance.platform.configure() before any JAX computation.",
+                stacklevel=2,
+            )
+        os.environ["XLA_FLAGS"] = (flags + " " + CPU_XLA_FLAG).strip()
+    if compilation_cache is not None:
+        import jax
+
+        jax.config.update("jax_compilation_cache_dir", compilation_cache)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+        jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
