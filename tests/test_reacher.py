@@ -109,7 +109,9 @@ def test_depth_image_shows_obstacle_and_floor(batched, reacher_model):
     # at the pixel centres, but a ray down the axis hits the tip sphere's top at height 9.
     np.testing.assert_allclose(images[1], 0.0, atol=1e-6)
     single = jax.tree.map(lambda x: x[1], data)
-    dist, geom = mjx.ray(reacher_model, single, jnp.array([0.0, 0.0, 25.0]), jnp.array([0, 0, -1.0]))
+    dist, geom = mjx.ray(
+        reacher_model, single, jnp.array([0.0, 0.0, 25.0]), jnp.array([0, 0, -1.0])
+    )
     assert float(dist) == pytest.approx(16.0, abs=1e-4)
 
 
@@ -176,7 +178,7 @@ def test_bad_inputs_raise_clear_errors(reacher_model):
     data = mjx.make_data(reacher_model)
     with pytest.raises(ValueError, match=r"shape \(8,\)"):
         reacher.simulate_action(reacher_model, data, jnp.zeros(7))
-    with pytest.raises(ValueError, match="max_obstacles"):
+    with pytest.raises(ValueError, match="max_obstacles=6"):
         reacher.sample_scene(jax.random.key(0), max_obstacles=6)
     from mjx_affordance.envs import assets
 

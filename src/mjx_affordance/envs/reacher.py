@@ -96,25 +96,33 @@ def scene_from_objects(positions: jax.Array, is_sphere: jax.Array, present: jax.
     return Scene(mocap_pos=jnp.where(active[:, None], placed, parked), active=active)
 
 
-def sample_scene(key: jax.Array, max_obstacles: int = C.MAX_OBSTACLES) -> Scene:
-    """A random scene as the original's ``getSimsStates``: 0..max_obstacles objects (uniform).
+def sample_scene(
+    key: jax.Array, max_obstacles: int = C.MAX_OBSTACLES, min_obstacles: int = 0
+) -> Scene:
+    """A random scene as the original's ``getSimsStates``: min..max obstacles (uniform count).
 
     Objects may overlap each other (as in the original); here they are static and never drift.
     """
-    if not 0 <= max_obstacles <= C.MAX_OBSTACLES:
-        raise ValueError(f"max_obstacles must be in [0, {C.MAX_OBSTACLES}], got {max_obstacles}")
+    if not 0 <= min_obstacles <= max_obstacles <= C.MAX_OBSTACLES:
+        raise ValueError(
+            f"need 0 <= min_obstacles <= max_obstacles <= {C.MAX_OBSTACLES}, got "
+            f"min_obstacles={min_obstacles}, max_obstacles={max_obstacles}"
+        )
     count_key, type_key, pos_key = jax.random.split(key, 3)
-    count = jax.random.randint(count_key, (), 0, max_obstacles + 1)
+    count = jax.random.randint(count_key, (), min_obstacles, max_obstacles + 1)
     is_sphere = jax.random.bernoulli(type_key, 0.5, (C.MAX_OBSTACLES,))
     positions = jax.vmap(_sample_position)(jax.random.split(pos_key, C.MAX_OBSTACLES))
     return scene_from_objects(positions, is_sphere, jnp.arange(C.MAX_OBSTACLES) < count)
 
 
 def rest_data(model: mjx.Model, scene: Scene) -> mjx.Data:
-    """The arm straight up and at rest in ``scene``, with positions computed."""
+    """The arm straight up and at rest in ``scene``, with positions (kinematics) computed.
+
+    Only kinematics: enough for the camera and the outcome, and ``mjx.step`` recomputes the rest.
+    """
     data = mjx.make_data(model)
     data = data.replace(mocap_pos=scene.mocap_pos.astype(data.mocap_pos.dtype))
-    return mjx.forward(model, data)
+    return mjx.kinematics(model, data)
 
 
 @functools.cache
@@ -168,6 +176,16 @@ def outcome(data: mjx.Data) -> jax.Array:
 def tip(data: mjx.Data) -> jax.Array:
     """The target space: the tip position, [3]."""
     return data.site_xpos[_TIP_SITE]
+
+
+def scene_image(model: mjx.Model, scene: Scene) -> jax.Array:
+    """The depth image [24, 24] of ``scene`` with the arm at rest (as the original took it)."""
+    return depth_image(model, rest_data(model, scene))
+
+
+def act_from_rest(model: mjx.Model, scene: Scene, action: jax.Array) -> jax.Array:
+    """The outcome [24] of ``action`` [8] from rest in ``scene``."""
+    return outcome(simulate_action(model, rest_data(model, scene), action))
 
 
 class ReacherEnv(brax_base.Env):

@@ -1,0 +1,151 @@
+"""Experiment configurations: frozen dataclasses, one preset per use, validated before any compile.
+
+Every field is static (changing it retraces). Presets: ``quick`` (a few minutes on a 2-core CPU) and
+``paper`` (the paper's data sizes, for one GPU).
+"""
+
+import dataclasses
+import json
+from typing import Literal
+
+SpreadObjective = Literal["min", "softmin", "nn"]
+
+
+@dataclasses.dataclass(frozen=True)
+class ReacherConfig:
+    """Algorithm 1 on the reacher (paper: "Reaching task"; original-code.md section 2)."""
+
+    robot: Literal["reacher"] = "reacher"
+    seed: int = 0
+    # Control grid (original: MESH = 9 for proposer training, symmetric here; see README).
+    grid_side: int = 9
+    symmetric_grid: bool = True
+    # Data (paper: 200 000 random + 90 000 proposer samples; one random scene per sample).
+    random_samples: int = 200_000
+    proposer_samples_per_cycle: int = 30_000
+    cycles: int = 3  # proposer-data cycles after the random data
+    proposer_noise: float = 0.1  # original: 0.1 * U(-1, 1) added to the proposer's action
+    collect_batch: int = 8192  # worlds per MJX call (scenes x actions)
+    test_size: int = 5000  # held-out samples (original: first 5000 of a random permutation)
+    # Networks (original sizes).
+    encoder_hidden: int = 512
+    proposer_hidden: int = 128
+    dropout: float = 0.1
+    # Predictor (original: Adam 2.5e-4, 1e-4 after half the epochs, batch 50).
+    predictor_epochs: int = 20  # per cycle
+    final_predictor_epochs: int = 150  # paper: "trained from scratch for 150 epochs"
+    predictor_batch: int = 50
+    predictor_lr: float = 2.5e-4
+    predictor_lr_late: float = 1e-4
+    # Proposer (original: Adam 1e-5, 100 scenes x 81 grid points per step).
+    proposer_steps: int = 4000  # per cycle
+    proposer_batch: int = 100
+    proposer_lr: float = 1e-5
+    spread_objective: SpreadObjective = "min"
+    smoothness_weight: float = 0.1
+    softmin_temperature: float = 0.1
+    grad_clip: float = 1.0
+    # Evaluation on the true simulator (held-out scenes).
+    eval_scenes: int = 100
+    eval_reference_actions: int = 1024  # random actions per scene: the reachable-set reference
+    eval_reach_targets: int = 64  # random reachable targets per scene for the reach error
+    coverage_radius: float = 1.0  # a reference tip is covered if a grid tip is this close (~ half
+    # the spacing of 81 points spread evenly over the reachable dome, area ~ 2 pi 6^2)
+    checkpoint_keep: int = 2
+
+    def validate(self) -> "ReacherConfig":
+        """Raises ValueError naming the first bad field and its allowed range."""
+        _at_least(self, "grid_side", 2)
+        for name in (
+            "random_samples", "collect_batch", "test_size", "encoder_hidden", "proposer_hidden",
+            "predictor_batch", "proposer_batch", "eval_scenes", "eval_reference_actions",
+            "eval_reach_targets", "checkpoint_keep",
+        ):  # fmt: skip
+            _at_least(self, name, 1)
+        for name in ("cycles", "proposer_samples_per_cycle", "proposer_steps", "predictor_epochs"):
+            _at_least(self, name, 0)
+        _at_least(self, "final_predictor_epochs", 1)
+        for name in ("predictor_lr", "predictor_lr_late", "proposer_lr", "coverage_radius",
+                     "softmin_temperature", "grad_clip"):  # fmt: skip
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if not 0 <= self.dropout < 1:
+            raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
+        if not 0 <= self.proposer_noise <= 2:
+            raise ValueError(f"proposer_noise must be in [0, 2], got {self.proposer_noise}")
+        if self.test_size + self.predictor_batch > self.random_samples:
+            raise ValueError(
+                f"test_size ({self.test_size}) + predictor_batch ({self.predictor_batch}) must be "
+                f"<= random_samples ({self.random_samples})"
+            )
+        if self.spread_objective not in ("min", "softmin", "nn"):
+            raise ValueError(
+                f"spread_objective must be one of min, softmin, nn; got {self.spread_objective!r}"
+            )
+        # The proposer step holds proposer_batch x grid points x (features + activations).
+        grid_points = self.grid_side**2
+        if self.proposer_batch * grid_points > 2**20:
+            raise ValueError(
+                f"proposer_batch x grid_side^2 = {self.proposer_batch * grid_points} worlds per "
+                f"proposer step is too large for memory (allowed <= {2**20})"
+            )
+        return self
+
+    @property
+    def capacity(self) -> int:
+        """Total samples the experience dataset will hold."""
+        return self.random_samples + self.cycles * self.proposer_samples_per_cycle
+
+    def to_json(self) -> str:
+        return json.dumps(dataclasses.asdict(self), indent=2, sort_keys=True)
+
+
+def _at_least(config, name: str, low: int) -> None:
+    value = getattr(config, name)
+    if not isinstance(value, int) or isinstance(value, bool) or value < low:
+        raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+
+
+REACHER_PRESETS = {
+    "paper": ReacherConfig(),
+    # A few minutes on a 2-core CPU: small data, short training, few evaluation scenes.
+    "quick": ReacherConfig(
+        grid_side=7,
+        random_samples=3000,
+        proposer_samples_per_cycle=1000,
+        cycles=1,
+        collect_batch=500,
+        test_size=500,
+        encoder_hidden=128,
+        proposer_hidden=64,
+        predictor_epochs=10,
+        final_predictor_epochs=15,
+        predictor_batch=50,
+        predictor_lr=1e-3,
+        predictor_lr_late=3e-4,
+        proposer_steps=300,
+        proposer_batch=16,
+        proposer_lr=1e-3,
+        eval_scenes=4,
+        eval_reference_actions=256,
+        eval_reach_targets=16,
+    ),
+}
+
+
+def reacher_config(preset: str = "paper", **overrides) -> ReacherConfig:
+    """A validated reacher preset with field overrides."""
+    if preset not in REACHER_PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; allowed: {sorted(REACHER_PRESETS)}")
+    unknown = set(overrides) - {f.name for f in dataclasses.fields(ReacherConfig)}
+    if unknown:
+        raise ValueError(f"unknown ReacherConfig fields: {sorted(unknown)}")
+    return dataclasses.replace(REACHER_PRESETS[preset], **overrides).validate()
+
+
+def reacher_config_from_json(text: str) -> ReacherConfig:
+    """The inverse of ``ReacherConfig.to_json`` (validated)."""
+    fields = json.loads(text)
+    if fields.get("robot") != "reacher":
+        raise ValueError(f"config is for robot {fields.get('robot')!r}, not 'reacher'")
+    return ReacherConfig(**fields).validate()

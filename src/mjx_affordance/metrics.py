@@ -1,0 +1,120 @@
+"""Reacher metrics on the TRUE simulator (MJX), on held-out scenes.
+
+Keys of :func:`evaluate_reacher` (lengths in world units; the arm's reach is 8):
+
+- ``free_min_spacing`` / ``free_nn_spacing``: smallest / mean nearest-neighbour distance between the
+  tips that the k x k grid's actions actually reach in the obstacle-free scene.
+- ``free_coverage``: fraction of reference tips (random actions, same scene) within
+  ``coverage_radius`` of some grid tip.
+- ``free_fold_fraction``: fraction of folded cells of the grid's tips seen from above (grid.py).
+- ``free_pred_error_mean``: mean distance between predicted and actual grid tips.
+- ``reach_error_median_free`` and ``reach_error_rel_median_free`` (over the reach): median distance
+  between random reachable targets (tips of random actions) and the tip reached by the proposer at
+  the omega that the inverse map of the actual outcome grid gives.
+- ``aware_*`` / ``blind_*``: the same spacing, coverage and fold metrics over obstacle scenes, with
+  the true camera image (aware) or the obstacle-free image (blind), averaged over scenes;
+  ``aware_beats_blind_min_spacing`` / ``..._coverage``: fraction of scenes where aware > blind.
+- ``reach_error_median_obstacles``: reach error in obstacle scenes (aware).
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjx_affordance import configs, data, grid, losses, training
+from mjx_affordance.envs import reacher
+from mjx_affordance.envs import reacher_constants as RC
+
+_EVAL_STREAM = 999_999  # fold_in index of the held-out scenes (training uses 0..cycles+1)
+
+
+def _grid_stats(tips: jax.Array, reference: jax.Array, side: int, radius: float) -> dict:
+    """Spacing, coverage and folds of ONE scene's grid tips [G, 3] against reference tips [R, 3]."""
+    nearest = jnp.min(jnp.linalg.norm(reference[:, None] - tips[None], axis=-1), axis=1)
+    return {
+        "min_spacing": jnp.sqrt(losses.min_pairwise_distance(tips)),
+        "nn_spacing": losses.mean_nearest_neighbour_distance(tips),
+        "coverage": jnp.mean(nearest <= radius),
+        "fold_fraction": grid.fold_fraction(tips[:, :2], side),
+    }
+
+
+def evaluate_reacher(
+    config: configs.ReacherConfig,
+    model: training.ReacherModel,
+    params: dict,
+    sim: data.ReacherSimulator,
+) -> tuple[dict, dict]:
+    """All reacher metrics (module docstring) and the arrays the figures need."""
+    key = jax.random.fold_in(jax.random.key(config.seed), _EVAL_STREAM)
+    scene_key, ref_key, target_key = jax.random.split(key, 3)
+    n_scenes, n_ref, side = config.eval_scenes, config.eval_reference_actions, config.grid_side
+    g = side * side
+    obstacle = data.sample_scenes(scene_key, n_scenes, min_obstacles=1)
+    scenes = jax.tree.map(  # scene 0: obstacle-free; 1..n: obstacle scenes
+        lambda e, o: jnp.concatenate([e[None], o]), reacher.empty_scene(), obstacle
+    )
+    images = sim.images(scenes)
+    blank = jnp.broadcast_to(images[0], images.shape)
+    grid_actions = jax.jit(jax.vmap(lambda i: training.propose_grid(model, params, i)))
+    predicted = jax.jit(jax.vmap(lambda i: training.predicted_grid(model, params, i)))
+    aware_actions, blind_actions = grid_actions(images), grid_actions(blank)
+    reference_actions = data.random_actions(ref_key, (n_scenes + 1) * n_ref).reshape(-1, n_ref, 8)
+    actions = jnp.concatenate([aware_actions, blind_actions, reference_actions], axis=1)
+    per_scene = actions.shape[1]
+    repeated = jax.tree.map(lambda x: jnp.repeat(x, per_scene, axis=0), scenes)
+    outcomes = sim.outcomes(repeated, actions.reshape(-1, 8)).reshape(n_scenes + 1, per_scene, -1)
+    tips = outcomes[..., training.TIP]
+    aware_tips, blind_tips, ref_tips = tips[:, :g], tips[:, g : 2 * g], tips[:, 2 * g :]
+    stats = jax.vmap(_grid_stats, in_axes=(0, 0, None, None))
+    aware = stats(aware_tips, ref_tips, side, config.coverage_radius)
+    blind = stats(blind_tips, ref_tips, side, config.coverage_radius)
+    predicted_tips = predicted(images)[..., training.TIP]
+
+    # Reach: random reachable targets, omega from the inverse map of the actual grid.
+    n_targets = config.eval_reach_targets
+    target_idx = jax.random.randint(target_key, (n_scenes + 1, n_targets), 0, n_ref)
+    targets = jnp.take_along_axis(ref_tips, target_idx[..., None], axis=1)
+    omega = jax.jit(
+        jax.vmap(
+            jax.vmap(
+                lambda t, o: grid.omega_for_target(o, t, side, symmetric=config.symmetric_grid),
+                (0, None),
+            )
+        )
+    )(targets, aware_tips)
+
+    def reach_actions(image, omegas):
+        feats = training.features(model, params["predictor"], image)
+        return jax.vmap(model.nets.proposer.apply, (None, None, 0))(
+            params["proposer"], feats, omegas
+        )
+
+    reach = jax.jit(jax.vmap(reach_actions))(images, omega)
+    repeated = jax.tree.map(lambda x: jnp.repeat(x, n_targets, axis=0), scenes)
+    reached = sim.outcomes(repeated, reach.reshape(-1, 8)).reshape(n_scenes + 1, n_targets, -1)
+    reach_error = np.asarray(jnp.linalg.norm(reached[..., training.TIP] - targets, axis=-1))
+
+    aware, blind = jax.device_get(aware), jax.device_get(blind)
+    metrics = {f"free_{k}": float(v[0]) for k, v in aware.items()}
+    pred_error = np.linalg.norm(np.asarray(predicted_tips - aware_tips), axis=-1)
+    metrics["free_pred_error_mean"] = float(pred_error[0].mean())
+    metrics["obstacles_pred_error_mean"] = float(pred_error[1:].mean())
+    metrics["reach_error_median_free"] = float(np.median(reach_error[0]))
+    metrics["reach_error_rel_median_free"] = metrics["reach_error_median_free"] / RC.ARM_REACH
+    metrics["reach_error_median_obstacles"] = float(np.median(reach_error[1:]))
+    for name in aware:
+        metrics[f"aware_{name}"] = float(aware[name][1:].mean())
+        metrics[f"blind_{name}"] = float(blind[name][1:].mean())
+    for name in ("min_spacing", "coverage"):
+        wins = aware[name][1:] > blind[name][1:]
+        metrics[f"aware_beats_blind_{name}"] = float(np.mean(wins))
+    metrics["eval_scenes"] = n_scenes
+    arrays = {
+        "scenes": jax.device_get(scenes),
+        "aware_tips": np.asarray(aware_tips),
+        "blind_tips": np.asarray(blind_tips),
+        "predicted_tips": np.asarray(predicted_tips),
+        "reference_tips": np.asarray(ref_tips),
+    }
+    return metrics, arrays

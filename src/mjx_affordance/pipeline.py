@@ -1,0 +1,251 @@
+"""Algorithm 1 on the reacher, end to end: the host loop (NOT pure: it logs, times, checkpoints).
+
+Stages (each ends with a checkpoint):
+  0            collect ``random_samples`` random actions, train predictor, train proposer
+  1..cycles    collect ``proposer_samples_per_cycle`` proposer actions + noise, train both again
+  cycles + 1   train a fresh predictor on the whole dataset (paper: "from scratch"), then the
+               proposer on it
+Every random draw comes from ``fold_in(key(seed), stage)``, so a resumed run repeats an
+uninterrupted one exactly.
+"""
+
+import dataclasses
+import pathlib
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from tqdm import tqdm
+
+from mjx_affordance import checkpoint, configs, data, training
+from mjx_affordance.envs import reacher
+
+_PROPOSER_CHUNK = 100  # proposer steps per compiled call (one progress update each)
+
+
+def _raise_if_not_finite(values: dict, stage: int, what: str) -> None:
+    for name, value in values.items():
+        if not np.all(np.isfinite(value)):
+            raise FloatingPointError(
+                f"non-finite {name} in {what} at stage {stage}; the last good checkpoint is kept"
+            )
+
+
+@dataclasses.dataclass
+class _Compiled:
+    """The run's jitted functions, compiled once ahead of time (timed apart from the work)."""
+
+    sim: data.ReacherSimulator
+    sample_scenes: object
+    proposer_actions: object
+    predictor_epoch: object
+    test_mse: object
+    split_order: object
+    proposer_steps: object
+    seconds: dict
+
+
+def proposer_actions(model, config, params, images, key):
+    """The original's proposer data: the proposer's action at a random grid point of each image,
+    plus ``proposer_noise`` * U(-1, 1), clipped. images [N, 24, 24] -> actions [N, 8]."""
+    n = images.shape[0]
+    point_key, noise_key = jax.random.split(key)
+    points = jax.random.randint(point_key, (n,), 0, model.grid.shape[0])
+    noise = jax.random.uniform(noise_key, (n, 8), minval=-1.0, maxval=1.0)
+
+    def one(image, point, eps):
+        action = training.propose_grid(model, params, image)[point]
+        return jnp.clip(action + config.proposer_noise * eps, -1.0, 1.0)
+
+    return jax.vmap(one)(images, points, noise)
+
+
+def _compile(config: configs.ReacherConfig, model: training.ReacherModel, state, opt) -> _Compiled:
+    batch = config.collect_batch
+    predictor_opt, proposer_opt = opt
+    epoch = training.make_predictor_epoch(
+        model, predictor_opt, config.predictor_batch, config.test_size
+    )
+    test_mse = training.make_test_mse(model, config.test_size)
+    steps = training.make_proposer_steps(model, proposer_opt, config, _PROPOSER_CHUNK)
+    key = jax.random.key(0)
+    dataset = state["dataset"]
+    params = state["params"]
+    order = jnp.zeros(dataset.capacity, jnp.int32)
+    images = jnp.zeros((batch,) + dataset.images.shape[1:])
+    seconds = {}
+    compiled = {}
+    for name, fn, args in [
+        ("sample_scenes", lambda k: data.sample_scenes(k, batch), (key,)),
+        ("proposer_actions", lambda p, i, k: proposer_actions(model, config, p, i, k),
+         (params, images, key)),
+        ("split_order", training.split_order, (key, dataset)),
+        ("predictor_epoch", epoch,
+         (params["predictor"], state["predictor_opt"], dataset, order, key)),
+        ("test_mse", test_mse, (params["predictor"], dataset, order)),
+        ("proposer_steps", steps,
+         (params["proposer"], state["proposer_opt"], params["predictor"], dataset, key)),
+    ]:  # fmt: skip
+        start = time.perf_counter()
+        compiled[name] = jax.jit(fn).lower(*args).compile()
+        seconds[name] = time.perf_counter() - start
+    sim = data.ReacherSimulator(reacher.make_model(), batch)
+    return _Compiled(sim=sim, **compiled, seconds=seconds)
+
+
+def initial_state(config: configs.ReacherConfig, model: training.ReacherModel, opt) -> dict:
+    """Parameters, optimizer states and an empty dataset (padded by one collection chunk)."""
+    params = training.init_params(model, jax.random.fold_in(jax.random.key(config.seed), 10**6))
+    predictor_opt, proposer_opt = opt
+    return {
+        "params": params,
+        "predictor_opt": predictor_opt.init(params["predictor"]),
+        "proposer_opt": proposer_opt.init(params["proposer"]),
+        "dataset": data.empty_reacher_dataset(config.capacity),
+    }
+
+
+def _collect(compiled: _Compiled, key, n: int, dataset, params=None):
+    """Adds ``n`` samples in new random scenes: random actions, or the proposer's plus noise."""
+    done = 0
+    while done < n:
+        scene_key, act_key = jax.random.split(jax.random.fold_in(key, done))
+        scenes = compiled.sample_scenes(scene_key)
+        images = compiled.sim.images(scenes)
+        if params is None:
+            actions = data.random_actions(act_key, images.shape[0])
+        else:
+            actions = compiled.proposer_actions(params, images, act_key)
+        outcomes = compiled.sim.outcomes(scenes, actions)
+        take = min(n - done, actions.shape[0])
+        dataset = data.add(dataset, images[:take], actions[:take], outcomes[:take])
+        done += take
+    jax.block_until_ready(dataset.size)
+    return dataset
+
+
+def _train_predictor(config, compiled, state, key, epochs: int, progress) -> tuple[dict, dict]:
+    dataset = state["dataset"]
+    order = compiled.split_order(jax.random.fold_in(key, 0), dataset)
+    params, opt_state = state["params"]["predictor"], state["predictor_opt"]
+    train_mse = []
+    for epoch in range(epochs):
+        lr = config.predictor_lr if epoch < epochs / 2 else config.predictor_lr_late
+        opt_state.hyperparams["learning_rate"] = jnp.asarray(lr, jnp.float32)
+        params, opt_state, loss = compiled.predictor_epoch(
+            params, opt_state, dataset, order, jax.random.fold_in(key, epoch + 1)
+        )
+        train_mse.append(float(loss))
+        progress.set_postfix(stage="predictor", epoch=epoch, train_mse=f"{train_mse[-1]:.4f}")
+    test = float(compiled.test_mse(params, dataset, order))
+    new = {**state, "params": {**state["params"], "predictor": params}, "predictor_opt": opt_state}
+    return new, {"predictor_train_mse": train_mse, "predictor_test_mse": test}
+
+
+def _train_proposer(config, compiled, state, key, progress) -> tuple[dict, dict]:
+    params, opt_state = state["params"]["proposer"], state["proposer_opt"]
+    history = {"loss": [], "spread": [], "smoothness": [], "grad_norm": []}
+    for chunk in range(-(-config.proposer_steps // _PROPOSER_CHUNK)):
+        params, opt_state, metrics = compiled.proposer_steps(
+            params, opt_state, state["params"]["predictor"], state["dataset"],
+            jax.random.fold_in(key, chunk),
+        )  # fmt: skip
+        metrics = jax.device_get(metrics)
+        for name in history:
+            history[name].append(float(np.mean(metrics[name])))
+        progress.set_postfix(stage="proposer", step=(chunk + 1) * _PROPOSER_CHUNK,
+                             spread=f"{history['spread'][-1]:.4f}")  # fmt: skip
+    new = {**state, "params": {**state["params"], "proposer": params}, "proposer_opt": opt_state}
+    return new, {f"proposer_{name}": values for name, values in history.items()}
+
+
+def train_reacher(
+    config: configs.ReacherConfig,
+    out: pathlib.Path,
+    *,
+    resume: bool = False,
+    overwrite: bool = False,
+    show_progress: bool = True,
+) -> dict:
+    """Runs (or resumes) Algorithm 1 and returns the final state. Writes ``out`` (see checkpoint)."""
+    config.validate()
+    out = pathlib.Path(out)
+    checkpoint.prepare_run_dir(out, config.to_json(), resume=resume, overwrite=overwrite)
+    model = training.make_reacher_model(config)
+    opt = (training.predictor_optimizer(config.predictor_lr), training.proposer_optimizer(config))
+    state = initial_state(config, model, opt)
+    mngr = checkpoint.manager(out, config.checkpoint_keep)
+    history = checkpoint.read_history(out)
+    first = 0
+    if resume and mngr.latest_step() is not None:
+        first = mngr.latest_step() + 1
+        state = checkpoint.restore(mngr, first - 1, state)
+        history = history[:first]
+    compiled = _compile(config, model, state, opt)
+    n_stages = config.cycles + 2
+    root = jax.random.key(config.seed)
+    progress = tqdm(range(first, n_stages), desc="stages", disable=not show_progress)
+    for stage in progress:
+        key = jax.random.fold_in(root, stage)
+        log = {"stage": stage, "compile_s": compiled.seconds if stage == first else {}}
+        start = time.perf_counter()
+        if stage == 0:
+            state["dataset"] = _collect(
+                compiled, jax.random.fold_in(key, 1), config.random_samples, state["dataset"]
+            )
+        elif stage <= config.cycles:
+            state["dataset"] = _collect(
+                compiled, jax.random.fold_in(key, 1), config.proposer_samples_per_cycle,
+                state["dataset"], state["params"],
+            )  # fmt: skip
+        else:  # final: a fresh predictor on the whole dataset
+            fresh = initial_state(config, model, opt)
+            state["params"] = {**state["params"], "predictor": fresh["params"]["predictor"]}
+            state["predictor_opt"] = fresh["predictor_opt"]
+        log["collect_s"] = time.perf_counter() - start
+        if stage == first:
+            log["compile_s"] = {**compiled.seconds, **compiled.sim.compile_seconds}
+            log["collect_s"] -= sum(compiled.sim.compile_seconds.values())
+        log["dataset_size"] = int(state["dataset"].size)
+        start = time.perf_counter()
+        epochs = config.final_predictor_epochs if stage == n_stages - 1 else config.predictor_epochs
+        state, predictor_log = _train_predictor(
+            config, compiled, state, jax.random.fold_in(key, 2), epochs, progress
+        )
+        log["predictor_s"] = time.perf_counter() - start
+        _raise_if_not_finite(predictor_log, stage, "predictor training")
+        start = time.perf_counter()
+        state, proposer_log = _train_proposer(
+            config, compiled, state, jax.random.fold_in(key, 3), progress
+        )
+        log["proposer_s"] = time.perf_counter() - start
+        _raise_if_not_finite(proposer_log, stage, "proposer training")
+        log.update(predictor_log)
+        log.update(proposer_log)
+        checkpoint.save(mngr, stage, state)
+        history.append(log)
+        checkpoint.write_history(out, history)
+    mngr.close()
+    return state
+
+
+def load_reacher_run(
+    out: pathlib.Path,
+) -> tuple[configs.ReacherConfig, training.ReacherModel, dict]:
+    """The config, model and latest checkpointed state of a run directory."""
+    out = pathlib.Path(out)
+    config_path = out / checkpoint.CONFIG_NAME
+    if not config_path.exists():
+        raise FileNotFoundError(f"{out} holds no run (no {checkpoint.CONFIG_NAME})")
+    config = configs.reacher_config_from_json(config_path.read_text())
+    model = training.make_reacher_model(config)
+    opt = (training.predictor_optimizer(config.predictor_lr), training.proposer_optimizer(config))
+    like = initial_state(config, model, opt)
+    mngr = checkpoint.manager(out, config.checkpoint_keep)
+    step = mngr.latest_step()
+    if step is None:
+        raise FileNotFoundError(f"{out} has no complete checkpoint yet")
+    state = checkpoint.restore(mngr, step, like)
+    mngr.close()
+    return config, model, state
