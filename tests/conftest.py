@@ -1,8 +1,12 @@
 """Test configuration: the CPU XLA flag before JAX starts, strict numerics, shared fixtures."""
 
+import pathlib
+
 from mjx_affordance import platform
 
-platform.configure()
+# The persistent compilation cache lets tests (and the notebooks they run) that build the same
+# programs in new closures or new processes skip recompiling.
+platform.configure(compilation_cache=str(pathlib.Path.home() / ".cache/mjx_affordance/jax-tests"))
 
 import jax  # noqa: E402
 import pytest  # noqa: E402

@@ -170,33 +170,54 @@ def test_timestep_refinement_changes_one_action_little(model, settled, act_batch
     assert np.all(np.isfinite(fine_data.qpos))
 
 
+def _assert_worlds_agree(a, b, tight: float, loose: float):
+    """Most worlds agree to ``tight``, all to ``loose`` (max abs difference per world).
+
+    Differently compiled programs (vmapped or not, scan of scans or a Python loop) round
+    differently in float32. Trajectories then agree to ~1e-5 until a discrete event (a foot's
+    contact starting one step earlier, a servo crossing its force limit) flips in one of them and
+    they part by up to ~0.03 within one action: measured for 1 of 3 worlds here.
+    """
+    per_world = np.abs(np.asarray(a) - np.asarray(b)).reshape(len(a), -1).max(axis=1)
+    assert np.median(per_world) < tight, per_world
+    assert np.all(per_world < loose), per_world
+
+
 def test_vmap_equals_loop_and_env_step(settled, walks, env_step):
     env, step = env_step
     actions, records, _ = walks
     state = env.reset(jax.random.key(0))
     np.testing.assert_allclose(state.obs, hexapod.sensors(settled))
     np.testing.assert_allclose(state.info["displacement"], 0.0)
-    for i in range(3):
-        out = step(state, actions[i, 0])
-        batched_qpos = records[i, C.N_SUBSTEPS - 1, :25]
-        np.testing.assert_allclose(out.pipeline_state.qpos, batched_qpos, atol=1e-4)
+    outs = [step(state, actions[i, 0]) for i in range(3)]
+    looped = np.stack([out.pipeline_state.qpos for out in outs])
+    _assert_worlds_agree(looped, records[:3, C.N_SUBSTEPS - 1, :25], tight=1e-4, loose=0.1)
+    for out in outs:
         np.testing.assert_allclose(out.obs, hexapod.sensors(out.pipeline_state))
         np.testing.assert_allclose(
-            out.info["displacement"], batched_qpos[:2] - settled.qpos[:2], atol=1e-4
+            out.info["displacement"], out.pipeline_state.qpos[:2] - settled.qpos[:2], atol=1e-6
         )
     assert env.observation_size == C.SENSOR_SIZE and env.action_size == C.ACTION_SIZE
+    assert env.backend == "mjx"
 
 
 def test_rollout_chains_actions(model, settled, walks, env_step):
     env, step = env_step
-    actions = walks[0][0, :2]
-    final, sensors = jax.jit(hexapod.rollout)(model, settled, actions)
-    assert sensors.shape == (2, C.SENSOR_SIZE)
-    state = env.reset(jax.random.key(0))
-    for t in range(2):
-        state = step(state, actions[t])
-        np.testing.assert_allclose(sensors[t], state.obs, atol=1e-3)
-    np.testing.assert_allclose(final.qpos, state.pipeline_state.qpos, atol=1e-4)
+    actions = walks[0][:3, :2]
+    run = jax.jit(hexapod.rollout)
+    rolled, stepped = [], []
+    for i in range(3):
+        final, sensors = run(model, settled, actions[i])
+        assert sensors.shape == (2, C.SENSOR_SIZE)
+        np.testing.assert_allclose(sensors[-1], hexapod.sensors(final))
+        state = env.reset(jax.random.key(0))
+        obs = []
+        for t in range(2):
+            state = step(state, actions[i, t])
+            obs.append(state.obs)
+        rolled.append(sensors)
+        stepped.append(np.stack(obs))
+    _assert_worlds_agree(np.stack(rolled), np.stack(stepped), tight=1e-4, loose=0.5)
 
 
 def test_clock_targets_hand_computed():

@@ -31,10 +31,11 @@ class ReacherConfig:
     encoder_hidden: int = 512
     proposer_hidden: int = 128
     dropout: float = 0.1
-    # Predictor (original: Adam 2.5e-4, 1e-4 after half the epochs, batch 50).
-    predictor_epochs: int = 20  # per cycle
+    # Predictor (original: Adam 2.5e-4, 1e-4 after half the epochs, batch 50; batch 100 here
+    # halves the wall-clock of the 150 final epochs on a GPU).
+    predictor_epochs: int = 10  # per cycle
     final_predictor_epochs: int = 150  # paper: "trained from scratch for 150 epochs"
-    predictor_batch: int = 50
+    predictor_batch: int = 100
     predictor_lr: float = 2.5e-4
     predictor_lr_late: float = 1e-4
     # Proposer (original: Adam 1e-5, 100 scenes x 81 grid points per step).

@@ -167,8 +167,16 @@ def train_reacher(
     resume: bool = False,
     overwrite: bool = False,
     show_progress: bool = True,
+    max_stages: int | None = None,
 ) -> dict:
-    """Runs (or resumes) Algorithm 1 and returns the final state. Writes ``out`` (see checkpoint)."""
+    """Runs (or resumes) Algorithm 1; returns the last state. Writes ``out`` (see checkpoint.py).
+
+    Args:
+      resume: continue from the last complete checkpoint in ``out``.
+      overwrite: delete the run in ``out`` first.
+      show_progress: a tqdm progress bar.
+      max_stages: stop after this many stages of this call (resume later to finish).
+    """
     config.validate()
     out = pathlib.Path(out)
     checkpoint.prepare_run_dir(out, config.to_json(), resume=resume, overwrite=overwrite)
@@ -185,7 +193,8 @@ def train_reacher(
     compiled = _compile(config, model, state, opt)
     n_stages = config.cycles + 2
     root = jax.random.key(config.seed)
-    progress = tqdm(range(first, n_stages), desc="stages", disable=not show_progress)
+    last = n_stages if max_stages is None else min(n_stages, first + max_stages)
+    progress = tqdm(range(first, last), desc="stages", disable=not show_progress)
     for stage in progress:
         key = jax.random.fold_in(root, stage)
         log = {"stage": stage, "compile_s": compiled.seconds if stage == first else {}}

@@ -205,7 +205,7 @@ def make_proposer_steps(model: ReacherModel, optimizer, config, n_steps: int) ->
             model, params, predictor_params, dataset.images[rows], config
         )
         updates, opt_state = optimizer.update(grads, opt_state, params)
-        metrics = {**metrics, "loss": loss, "grad_norm": optax.global_norm(grads)}
+        metrics = {**metrics, "loss": loss, "grad_norm": optax.tree.norm(grads)}
         return (optax.apply_updates(params, updates), opt_state, predictor_params, dataset), metrics
 
     def steps(params, opt_state, predictor_params, dataset: ReacherDataset, key):

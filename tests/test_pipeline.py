@@ -1,0 +1,143 @@
+"""Reacher Algorithm 1 end to end (tiny), checkpoints, resume, config validation, evaluation."""
+
+import json
+
+import jax
+import numpy as np
+import pytest
+
+from mjx_affordance import configs, data, evaluation, metrics, pipeline, training
+from mjx_affordance.envs import reacher
+
+TINY = dict(
+    grid_side=5,
+    random_samples=200,
+    proposer_samples_per_cycle=100,
+    cycles=1,
+    collect_batch=100,
+    test_size=50,
+    encoder_hidden=32,
+    proposer_hidden=16,
+    predictor_epochs=3,
+    final_predictor_epochs=3,
+    predictor_batch=25,
+    predictor_lr=1e-3,
+    predictor_lr_late=3e-4,
+    proposer_steps=200,
+    proposer_batch=8,
+    proposer_lr=3e-3,
+    eval_scenes=2,
+    eval_reference_actions=40,
+    eval_reach_targets=4,
+)
+
+
+def tiny_config(**overrides) -> configs.ReacherConfig:
+    return configs.reacher_config("quick", **{**TINY, **overrides})
+
+
+@pytest.fixture(scope="module")
+def full_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("full")
+    state = pipeline.train_reacher(tiny_config(), out, show_progress=False)
+    return out, state
+
+
+def test_tiny_run_increases_spread(full_run):
+    out, _ = full_run
+    history = json.loads((out / "history.json").read_text())
+    assert [h["stage"] for h in history] == [0, 1, 2]
+    assert history[0]["dataset_size"] == 200 and history[1]["dataset_size"] == 300
+    spread = history[0]["proposer_spread"]
+    assert spread[-1] > 2 * spread[0], spread  # predicted min squared tip distance grows
+    assert history[-1]["predictor_test_mse"] < history[0]["predictor_train_mse"][0]
+
+
+def test_true_simulator_spread_beats_untrained_proposer(full_run):
+    out, state = full_run
+    config, model, restored = pipeline.load_reacher_run(out)
+    sim = data.ReacherSimulator(reacher.make_model(), config.collect_batch)
+    trained, _ = metrics.evaluate_reacher(config, model, restored["params"], sim)
+    untrained_params = {
+        **restored["params"],
+        "proposer": pipeline.initial_state(config, model, _opt(config))["params"]["proposer"],
+    }
+    untrained, _ = metrics.evaluate_reacher(config, model, untrained_params, sim)
+    assert trained["free_nn_spacing"] > untrained["free_nn_spacing"]
+    assert 0 <= trained["free_coverage"] <= 1 and 0 <= trained["aware_fold_fraction"] <= 1
+
+
+def _opt(config):
+    return training.predictor_optimizer(config.predictor_lr), training.proposer_optimizer(config)
+
+
+def test_checkpoint_round_trip(full_run):
+    out, state = full_run
+    _, _, restored = pipeline.load_reacher_run(out)
+    leaves = jax.tree.leaves(state["params"])
+    for a, b in zip(leaves, jax.tree.leaves(restored["params"]), strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert int(restored["dataset"].size) == 300
+
+
+def test_resume_after_interruption_matches_uninterrupted(full_run, tmp_path):
+    reference_out, reference = full_run
+    out = tmp_path / "resumed"
+    pipeline.train_reacher(tiny_config(), out, show_progress=False, max_stages=2)
+    assert len(json.loads((out / "history.json").read_text())) == 2
+    resumed = pipeline.train_reacher(tiny_config(), out, resume=True, show_progress=False)
+    for a, b in zip(jax.tree.leaves(reference["params"]), jax.tree.leaves(resumed["params"]),
+                    strict=True):  # fmt: skip
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+    assert len(json.loads((out / "history.json").read_text())) == 3
+
+
+def test_existing_run_dir_is_protected(full_run):
+    out, _ = full_run
+    before = (out / "history.json").read_text()
+    with pytest.raises(FileExistsError, match="--resume"):
+        pipeline.train_reacher(tiny_config(), out, show_progress=False)
+    with pytest.raises(ValueError, match="different configuration"):
+        pipeline.train_reacher(tiny_config(seed=5), out, resume=True, show_progress=False)
+    assert (out / "history.json").read_text() == before
+
+
+def test_evaluate_writes_metrics_and_figures(full_run):
+    out, _ = full_run
+    values = evaluation.evaluate_run(out)
+    saved = json.loads((out / "metrics.json").read_text())
+    for key in (
+        "predictor_test_mse", "reach_error_rel_median_free", "aware_min_spacing",
+        "blind_min_spacing", "aware_coverage", "blind_coverage", "free_fold_fraction",
+        "wall_clock_collect_s", "wall_clock_predictor_s", "wall_clock_proposer_s",
+    ):  # fmt: skip
+        assert np.isfinite(saved[key]), key
+    assert saved == json.loads(json.dumps(values))
+    for name in ("outcome_grid_free.png", "aware_vs_blind.png", "training_curves.png"):
+        assert (out / name).stat().st_size > 1000
+
+
+@pytest.mark.parametrize(
+    "field, value, message",
+    [
+        ("grid_side", 1, "grid_side must be an integer >= 2"),
+        ("random_samples", 0, "random_samples must be an integer >= 1"),
+        ("predictor_lr", 0.0, "predictor_lr must be > 0"),
+        ("proposer_lr", -1.0, "proposer_lr must be > 0"),
+        ("cycles", -1, "cycles must be an integer >= 0"),
+        ("dropout", 1.0, "dropout must be in"),
+        ("spread_objective", "max", "spread_objective must be one of"),
+        ("proposer_batch", 100_000, "too large for memory"),
+        ("test_size", 10_000, "test_size"),
+    ],
+)
+def test_bad_config_values_fail_with_the_field_name(field, value, message):
+    with pytest.raises(ValueError, match=message):
+        tiny_config(**{field: value})
+
+
+def test_unknown_preset_and_field():
+    with pytest.raises(ValueError, match="unknown preset 'fast'"):
+        configs.reacher_config("fast")
+    with pytest.raises(ValueError, match="unknown ReacherConfig fields"):
+        configs.reacher_config("quick", grid=3)
