@@ -22,7 +22,7 @@ RANDOM_ACTION_SCALE = 0.25  # random playouts draw every coefficient from U(-0.2
 # MJX with physics.step_force_limited) on random actions from the settled state: the displacement
 # after one action differs from a dt / 16 run by a median 9 % of its size at 1/240, 19 % at 1/120
 # and 48 % at 1/60 (contact-rich walking is sensitive: perturbing the actions by 1e-4 moves it by
-# ~0.02), so 1/120 and 1/60 are stable but not accurate.
+# a median 0.007, p90 0.03), so 1/120 and 1/60 are stable but not accurate.
 SIM_DT = 1.0 / 240.0  # s; the MJCF's timestep
 N_SUBSTEPS = round(ACTION_DURATION / SIM_DT)  # 200 steps per action
 SETTLE_DURATION = 400.0 / 240.0  # s; original: 400 steps of settling after the drop

@@ -1,0 +1,20 @@
+"""The README's set-up commands and CI agree."""
+
+import pathlib
+import re
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def _readme_commands() -> list[str]:
+    text = (ROOT / "README.md").read_text()
+    return re.findall(r"```bash\n(python3 -m venv .*?)\n```", text)
+
+
+def test_ci_runs_the_readme_test_command():
+    commands = _readme_commands()
+    assert len(commands) >= 2, commands
+    install_and_run, install_and_test = commands[0], commands[1]
+    assert "mjx-affordance train reacher --preset quick" in install_and_run
+    assert "pytest" in install_and_test
+    assert install_and_test in (ROOT / ".ci" / "run").read_text()
