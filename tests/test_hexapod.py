@@ -148,12 +148,13 @@ def test_random_gaits_stay_physical_and_move(settled, walks):
     np.testing.assert_allclose(np.linalg.norm(disp, axis=-1), travelled, atol=1e-5)
 
 
-def test_timestep_refinement_changes_one_action_little(model, settled, act_batch, walks):
+def test_timestep_refinement_changes_one_action_little(model, settled, walks):
     # One action from the settled state at SIM_DT and at SIM_DT / 4 (same servo gains: kv is a
     # fixed physical parameter). Walking is contact-rich and sensitive (perturbing the actions by
-    # 1e-4 moves the outcome by ~0.02), so compare the displacement after ONE action, as a median
-    # over the batch. Measured: median |d(dt) - d(dt/4)| ~ 0.1 of the median |d| (C MuJoCo,
-    # float64: 0.09 against dt / 16).
+    # 1e-4 moves the outcome by a median 0.007, p90 0.03), so compare the displacement after ONE
+    # action, as a median over the batch. Measured: median |d(dt) - d(dt/4)| = 0.030 for a median
+    # |d| of 0.48 (6 %; C MuJoCo in float64 on 48 other actions: 9 % against dt / 16, and 19 % at
+    # dt = 1/120).
     actions = walks[0][:, 0]
     data = jax.tree.map(lambda x: jnp.broadcast_to(x, (BATCH, *x.shape)), settled)
     fine_model = model.tree_replace({"opt.timestep": model.opt.timestep / FINE})
@@ -166,7 +167,7 @@ def test_timestep_refinement_changes_one_action_little(model, settled, act_batch
     error = np.median(np.linalg.norm(d_coarse - d_fine, axis=-1))
     size = np.median(np.linalg.norm(d_fine, axis=-1))
     assert size > 0.2
-    assert error < 0.25 * size, (error, size)
+    assert error < 0.15 * size, (error, size)
     assert np.all(np.isfinite(fine_data.qpos))
 
 

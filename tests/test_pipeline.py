@@ -9,31 +9,9 @@ import pytest
 from mjx_affordance import configs, data, evaluation, metrics, pipeline, training
 from mjx_affordance.envs import reacher
 
-TINY = dict(
-    grid_side=5,
-    random_samples=200,
-    proposer_samples_per_cycle=100,
-    cycles=1,
-    collect_batch=100,
-    test_size=50,
-    encoder_hidden=32,
-    proposer_hidden=16,
-    predictor_epochs=3,
-    final_predictor_epochs=3,
-    predictor_batch=25,
-    predictor_lr=1e-3,
-    predictor_lr_late=3e-4,
-    proposer_steps=200,
-    proposer_batch=8,
-    proposer_lr=3e-3,
-    eval_scenes=2,
-    eval_reference_actions=40,
-    eval_reach_targets=4,
-)
-
 
 def tiny_config(**overrides) -> configs.ReacherConfig:
-    return configs.reacher_config("quick", **{**TINY, **overrides})
+    return configs.reacher_config("tiny", **overrides)
 
 
 @pytest.fixture(scope="module")

@@ -43,7 +43,7 @@ class Train:
     """Run Algorithm 1 (collect, predictor, proposer, repeat) and write checkpoints to --out."""
 
     robot: Annotated[Literal["reacher"], tyro.conf.Positional]
-    preset: Literal["quick", "paper"] = "quick"
+    preset: Literal["tiny", "quick", "paper"] = "quick"
     out: pathlib.Path = pathlib.Path("runs/quick")
     seed: int | None = None
     """Overrides the preset's seed."""

@@ -1,7 +1,7 @@
 """Experiment configurations: frozen dataclasses, one preset per use, validated before any compile.
 
-Every field is static (changing it retraces). Presets: ``quick`` (a few minutes on a 2-core CPU) and
-``paper`` (the paper's data sizes, for one GPU).
+Every field is static (changing it retraces). Presets: ``tiny`` (a smoke test), ``quick`` (a few minutes on a
+2-core CPU) and ``paper`` (the paper's data sizes, for one GPU).
 """
 
 import dataclasses
@@ -132,6 +132,26 @@ REACHER_PRESETS = {
         eval_reach_targets=16,
     ),
 }
+# A smoke test (about a minute on a CPU): the tests and the notebooks' tiny setting use it.
+REACHER_PRESETS["tiny"] = dataclasses.replace(
+    REACHER_PRESETS["quick"],
+    grid_side=5,
+    random_samples=200,
+    proposer_samples_per_cycle=100,
+    collect_batch=100,
+    test_size=50,
+    encoder_hidden=32,
+    proposer_hidden=16,
+    predictor_epochs=3,
+    final_predictor_epochs=3,
+    predictor_batch=25,
+    proposer_steps=200,
+    proposer_batch=8,
+    proposer_lr=3e-3,
+    eval_scenes=2,
+    eval_reference_actions=40,
+    eval_reach_targets=4,
+)
 
 
 def reacher_config(preset: str = "paper", **overrides) -> ReacherConfig:

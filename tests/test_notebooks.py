@@ -1,0 +1,27 @@
+"""The notebooks run top to bottom (tiny setting)."""
+
+import os
+import pathlib
+
+import jax
+import nbformat
+import pytest
+from nbclient import NotebookClient
+
+NOTEBOOKS = pathlib.Path(__file__).resolve().parents[1] / "notebooks"
+
+
+@pytest.mark.parametrize("name", ["01_reacher.ipynb"])
+def test_notebook_executes(name, tmp_path, monkeypatch):
+    monkeypatch.setenv("MJX_AFFORDANCE_NOTEBOOK_PRESET", "tiny")
+    monkeypatch.setenv("MJX_AFFORDANCE_NOTEBOOK_OUT", str(tmp_path / "run"))
+    # The kernel reuses the programs tests/test_pipeline.py compiled for the same tiny preset.
+    monkeypatch.setenv("MJX_AFFORDANCE_CACHE", jax.config.jax_compilation_cache_dir)
+    notebook = nbformat.read(NOTEBOOKS / name, as_version=4)
+    NotebookClient(notebook, timeout=900, kernel_name="python3", resources={
+        "metadata": {"path": str(tmp_path)}}).execute()  # fmt: skip
+    outputs = [o for cell in notebook.cells if cell.cell_type == "code" for o in cell.outputs]
+    assert not [o for o in outputs if o.output_type == "error"]
+    assert sum(o.output_type == "display_data" for o in outputs) == 3
+    assert (tmp_path / "run" / "metrics.json").exists()
+    assert os.environ["MJX_AFFORDANCE_NOTEBOOK_PRESET"] == "tiny"
