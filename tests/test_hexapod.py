@@ -77,6 +77,14 @@ def test_mjcf_matches_constants():
     np.testing.assert_allclose(mj.dof_armature[6:], C.ARMATURE)
     np.testing.assert_allclose(mj.body_mass.sum(), 250.0 + 18 * 10.0)
     assert mujoco.mj_id2name(mj, mujoco.mjtObj.mjOBJ_BODY, C.BASE_BODY) == "base"
+    # URDF inertias, not pybullet's recomputed ones (6.7e-6 for the pitch links).
+    np.testing.assert_allclose(mj.body_inertia[C.BASE_BODY], [63.33, 63.33, 125.0])
+    np.testing.assert_allclose(mj.body_inertia[C.BASE_BODY + 1 :], 1.0)
+    # Only the disc and the feet touch anything, and only the floor (no self-collision).
+    colliding = [mj.geom(i).name for i in range(mj.ngeom) if mj.geom_contype[i] == 2]
+    assert colliding == ["base"] + [f"foot{k}" for k in range(1, 7)]
+    assert np.all(mj.geom_conaffinity[mj.geom_contype == 2] == 1)
+    np.testing.assert_allclose(mj.geom_friction[mj.geom_contype > 0, 0], 1.5)
     # Feet (the fixed URDF): six at radius 2.5 and 1.0 below the body, radius 0.2.
     data = mujoco.MjData(mj)
     mujoco.mj_forward(mj, data)

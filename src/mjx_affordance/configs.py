@@ -1,7 +1,7 @@
-"""Experiment configurations: frozen dataclasses, one preset per use, validated before any compile.
+"""Experiment configurations: frozen dataclasses and presets, validated before any compile.
 
-Every field is static (changing it retraces). Presets: ``tiny`` (a smoke test), ``quick`` (a few minutes on a
-2-core CPU) and ``paper`` (the paper's data sizes, for one GPU).
+Every field is static (changing it retraces). Presets: ``tiny`` (a smoke test), ``quick`` (a few
+minutes on a 2-core CPU) and ``paper`` (the paper's data sizes, for one GPU).
 """
 
 import dataclasses

@@ -106,7 +106,7 @@ def initial_state(config: configs.ReacherConfig, model: training.ReacherModel, o
     }
 
 
-def _collect(compiled: _Compiled, key, n: int, dataset, params=None):
+def _collect(compiled: _Compiled, key, n: int, dataset, stage: int, params=None):
     """Adds ``n`` samples in new random scenes: random actions, or the proposer's plus noise."""
     done = 0
     while done < n:
@@ -118,6 +118,7 @@ def _collect(compiled: _Compiled, key, n: int, dataset, params=None):
         else:
             actions = compiled.proposer_actions(params, images, act_key)
         outcomes = compiled.sim.outcomes(scenes, actions)
+        _raise_if_not_finite({"physics outcome": outcomes}, stage, "collection")
         take = min(n - done, actions.shape[0])
         dataset = data.add(dataset, images[:take], actions[:take], outcomes[:take])
         done += take
@@ -132,7 +133,8 @@ def _train_predictor(config, compiled, state, key, epochs: int, progress) -> tup
     train_mse = []
     for epoch in range(epochs):
         lr = config.predictor_lr if epoch < epochs / 2 else config.predictor_lr_late
-        opt_state.hyperparams["learning_rate"] = jnp.asarray(lr, jnp.float32)
+        hyperparams = {**opt_state.hyperparams, "learning_rate": jnp.asarray(lr, jnp.float32)}
+        opt_state = opt_state._replace(hyperparams=hyperparams)
         params, opt_state, loss = compiled.predictor_epoch(
             params, opt_state, dataset, order, jax.random.fold_in(key, epoch + 1)
         )
@@ -201,12 +203,12 @@ def train_reacher(
         start = time.perf_counter()
         if stage == 0:
             state["dataset"] = _collect(
-                compiled, jax.random.fold_in(key, 1), config.random_samples, state["dataset"]
+                compiled, jax.random.fold_in(key, 1), config.random_samples, state["dataset"], stage
             )
         elif stage <= config.cycles:
             state["dataset"] = _collect(
                 compiled, jax.random.fold_in(key, 1), config.proposer_samples_per_cycle,
-                state["dataset"], state["params"],
+                state["dataset"], stage, state["params"],
             )  # fmt: skip
         else:  # final: a fresh predictor on the whole dataset
             fresh = initial_state(config, model, opt)

@@ -15,8 +15,9 @@ ACTION_DURATION = 200.0 / 240.0  # s
 SIM_DT = 1.0 / 120.0  # s; the MJCF's timestep (tests/test_reacher.py compares with dt / 4)
 N_SUBSTEPS = round(ACTION_DURATION / SIM_DT)  # 100
 
-# Servos: position actuators in arm.xml (omega 20 rad/s, critically damped, gains scaled per joint
-# by its largest inertia); the original's pybullet gains (kp 0.2, kd 0.6 at 240 Hz) meant ~107 rad/s.
+# Servos: position actuators in arm.xml (omega 20 rad/s, critically damped, gains scaled per
+# joint by its largest inertia); the original's pybullet gains (kp 0.2, kd 0.6 at 240 Hz) meant
+# ~107 rad/s.
 
 # Obstacles (original getSimsStates): 0-5 objects, sphere (radius 4) or cube (half-size 2) with
 # p = 0.5, centre U(-5, 5) x U(-5, 5) x U(2, 7), resampled while x^2 + y^2 < 4.5^2.

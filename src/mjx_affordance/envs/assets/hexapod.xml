@@ -5,7 +5,8 @@ spawned at z = 2.5. Six legs at 0, 60, ..., 300 degrees (radial unit r, tangenti
 three hinges: hip yaw (axis z) at r, hip pitch (axis t) at the same point, knee (axis t) at
 2 r + (0, 0, 1); limits +-0.5 rad; joint order leg-major [yaw1, pitch1, knee1, yaw2, ...] as
 pybullet's. Each leg link has mass 10 with its COM at its joint pivot and inertia 1 as the URDF
-(pybullet recomputed degenerate inertias, 6.7e-6 for the pitch links, that launched the robot).
+(pybullet recomputed degenerate ones, 6.7e-6 for the pitch links, and about half of its random
+walks launched the robot).
 Feet: spheres of radius 0.2 centred where the URDF's 0.4 boxes were (2.5 r, z = -1), so the bottoms
 are at the same height and the body rests at z = 1.2. FIXED: the URDF put feet 3 and 4 at radius
 1.50 and 2.0; here all six are at radius 2.5 (the symmetric positions). Sphere-plane contact gives
@@ -149,6 +150,8 @@ visual capsules (group 1, no contacts); the collision geoms are in group 0.
   </worldbody>
   <actuator>
     <!-- Position servos, ctrl = target angle, force limited to +-2500 as the original's motors.
+         Targets are clipped to the joint limits (+-0.5): clock targets stay inside them for the
+         random (amplitude <= 0.35) and proposer (<= 0.42) actions.
          Every joint: kp = 5e4 (0.05 rad error at the force limit); kv = 2 sqrt(kp I) + dt kp,
          critically damped for I = the joint's effective inertia in free space plus the armature
          (yaw 10.6 + 10, pitch 16.0 + 10, knee 0.95 + 10), plus the "stable PD" term dt kp with
