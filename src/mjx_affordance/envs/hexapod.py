@@ -66,7 +66,7 @@ def settled_data(model: mjx.Model, n_steps: int = C.N_SETTLE_STEPS) -> mjx.Data:
     """
     data = mjx.make_data(model)  # qpos0: body at SPAWN_HEIGHT, upright, joints at 0
     zero_targets = jnp.zeros((n_steps, C.NUM_JOINTS), data.qpos.dtype)
-    data, _ = physics.run_ctrl_force_limited(model, data, zero_targets)
+    data, _ = physics.run_ctrl(model, data, zero_targets, step=physics.step_force_limited)
     return data
 
 
@@ -116,7 +116,9 @@ def simulate_action(
     _check_action(action)
     _check_timestep(model, n_substeps)
     targets = clock_targets(action, n_substeps, C.ACTION_DURATION / n_substeps)
-    return physics.run_ctrl_force_limited(model, data, targets.astype(data.qpos.dtype), record)
+    return physics.run_ctrl(
+        model, data, targets.astype(data.qpos.dtype), record, step=physics.step_force_limited
+    )
 
 
 def sensors(data: mjx.Data) -> jax.Array:

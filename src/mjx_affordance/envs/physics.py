@@ -7,28 +7,6 @@ import numpy as np
 from mujoco import mjx
 
 
-def run_ctrl(
-    model: mjx.Model,
-    data: mjx.Data,
-    ctrls: jax.Array,
-    record: Callable[[mjx.Data], jax.Array] | None = None,
-) -> tuple[mjx.Data, jax.Array | None]:
-    """Steps once per row of ``ctrls`` [n, nu] (servo targets), recording after each step.
-
-    Args:
-      record: optional function of the data after each step; its outputs are stacked.
-
-    Returns:
-      The final data and the stacked records ([n, ...]) or None.
-    """
-
-    def body(d, ctrl):
-        d = mjx.step(model, d.replace(ctrl=ctrl))
-        return d, (record(d) if record is not None else None)
-
-    return jax.lax.scan(body, data, ctrls)
-
-
 def hold_ctrl(
     model: mjx.Model,
     data: mjx.Data,
@@ -76,24 +54,25 @@ def step_force_limited(model: mjx.Model, data: mjx.Data) -> mjx.Data:
     return mjx.implicit(implicit_model, data)
 
 
-def run_ctrl_force_limited(
+def run_ctrl(
     model: mjx.Model,
     data: mjx.Data,
     ctrls: jax.Array,
     record: Callable[[mjx.Data], jax.Array] | None = None,
+    step: Callable[[mjx.Model, mjx.Data], mjx.Data] = mjx.step,
 ) -> tuple[mjx.Data, jax.Array | None]:
-    """:func:`run_ctrl` with :func:`step_force_limited` in place of ``mjx.step``.
+    """Steps once per row of ``ctrls`` [n, nu] (servo targets), recording after each step.
 
     Args:
-      ctrls: [n, nu] servo targets, one row per step.
       record: optional function of the data after each step; its outputs are stacked.
+      step: the physics step, ``mjx.step`` or :func:`step_force_limited`.
 
     Returns:
       The final data and the stacked records ([n, ...]) or None.
     """
 
     def body(d, ctrl):
-        d = step_force_limited(model, d.replace(ctrl=ctrl))
+        d = step(model, d.replace(ctrl=ctrl))
         return d, (record(d) if record is not None else None)
 
     return jax.lax.scan(body, data, ctrls)
