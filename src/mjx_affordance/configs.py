@@ -26,6 +26,10 @@ class ReacherConfig:
     cycles: int = 3  # proposer-data cycles after the random data
     proposer_noise: float = 0.1  # original: 0.1 * U(-1, 1) added to the proposer's action
     collect_batch: int = 8192  # worlds per MJX call (scenes x actions)
+    # Physics of the outcomes (data.make_reacher_simulator): "mjx", "mujoco" (C MuJoCo's threaded
+    # rollout, float64; ~15x faster than MJX on a CPU) or "auto" (mujoco on a CPU, else mjx).
+    # Depth images always come from MJX.
+    sim_backend: Literal["auto", "mjx", "mujoco"] = "auto"
     test_size: int = 5000  # held-out samples (original: first 5000 of a random permutation)
     # Networks (original sizes).
     encoder_hidden: int = 512
@@ -78,6 +82,10 @@ class ReacherConfig:
             raise ValueError(
                 f"test_size ({self.test_size}) + predictor_batch ({self.predictor_batch}) must be "
                 f"<= random_samples ({self.random_samples})"
+            )
+        if self.sim_backend not in ("auto", "mjx", "mujoco"):
+            raise ValueError(
+                f"sim_backend must be one of auto, mjx, mujoco; got {self.sim_backend!r}"
             )
         if self.spread_objective not in ("min", "softmin", "nn"):
             raise ValueError(

@@ -1,18 +1,32 @@
-"""The experience dataset (device arrays) and batched MJX simulation for the reacher.
+"""The experience dataset (device arrays) and batched simulation for the reacher.
 
 The dataset is preallocated at its final capacity so that every jitted function sees one shape for
 the whole run; ``size`` says how many rows are filled.
+
+Simulation has two backends behind one interface (``images``, ``outcomes``, ``batch``,
+``compile_seconds``): :class:`ReacherSimulator` runs everything in MJX;
+:class:`MujocoReacherSimulator` takes the images from the same MJX program but the outcomes from
+C MuJoCo's multithreaded ``mujoco.rollout`` (about 15x faster on a CPU).
+:func:`make_reacher_simulator` picks one.
 """
 
+import os
 import time
+from typing import Literal
 
 import jax
 import jax.numpy as jnp
+import mujoco
+import numpy as np
 from flax import struct
 from mujoco import mjx
+from mujoco import rollout as mj_rollout
 
+from mjx_affordance import configs
 from mjx_affordance.envs import reacher
 from mjx_affordance.envs import reacher_constants as RC
+
+SimBackend = Literal["mjx", "mujoco"]
 
 
 @struct.dataclass
@@ -72,6 +86,8 @@ class ReacherSimulator:
     physics program. Compile times are kept in ``compile_seconds``.
     """
 
+    backend: SimBackend = "mjx"
+
     def __init__(self, model: mjx.Model, batch: int):
         self.model = model
         self.batch = batch
@@ -102,6 +118,122 @@ class ReacherSimulator:
     def outcomes(self, scenes: reacher.Scene, actions: jax.Array) -> jax.Array:
         """Outcomes [N, 24] of actions [N, 8] from rest in N scenes."""
         return self._run("outcomes", self._outcomes, scenes, actions)
+
+
+# Worlds per rollout call: bounds the host buffers (about 60 kB a world: 100 steps of controls,
+# states and sensors) however large ``batch`` is.
+_MAX_ROLLOUT_WORLDS = 1024
+_CONTROL_SPEC = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_MOCAP_POS
+_FULLPHYSICS = mujoco.mjtState.mjSTATE_FULLPHYSICS
+
+
+class MujocoReacherSimulator(ReacherSimulator):
+    """:class:`ReacherSimulator` with its outcomes from C MuJoCo (``mujoco.rollout``, float64).
+
+    ``images`` is the MJX program (cheap). ``outcomes`` rolls out every world from qpos = qvel = 0
+    with control = [servo targets (the clipped action), obstacle positions (mocap_pos)] held for
+    ``N_SUBSTEPS`` steps, and returns the last step's sensordata: arm.xml's framepos sensors,
+    which are :func:`reacher.outcome`. As in MJX, sensors are computed at the start of a step, so
+    both backends report the positions before the last integration. One thread pool and one MjData
+    per thread are made here and reused, and so are the input and output buffers; the model is
+    shared read-only, never copied.
+
+    A world whose simulation C MuJoCo reset (its instability auto-reset, which MJX does not have)
+    gets a NaN outcome, so that it fails the pipeline's finiteness check as an MJX blow-up does.
+
+    Args:
+      model: the MJX arm (for ``images``).
+      batch: worlds per MJX images call; the rollout runs ``min(batch, 1024)`` worlds per call.
+      mj_model: the same arm in C MuJoCo; default :func:`reacher.load_mj_model`.
+      nthread: rollout threads (one MjData each); default ``os.cpu_count()``.
+    """
+
+    backend: SimBackend = "mujoco"
+
+    def __init__(
+        self,
+        model: mjx.Model,
+        batch: int,
+        mj_model: mujoco.MjModel | None = None,
+        nthread: int | None = None,
+    ):
+        super().__init__(model, batch)
+        self.mj_model = reacher.load_mj_model() if mj_model is None else mj_model
+        if self.mj_model.nsensordata != RC.OUTCOME_SIZE:
+            raise ValueError(
+                f"the C model must have the {RC.OUTCOME_SIZE} outcome sensors of arm.xml, got "
+                f"nsensordata={self.mj_model.nsensordata}"
+            )
+        self.nthread = nthread if nthread is not None else max(1, os.cpu_count() or 1)
+        self._pool = mj_rollout.Rollout(nthread=self.nthread)
+        self._datas = [mujoco.MjData(self.mj_model) for _ in range(self.nthread)]
+        worlds = min(batch, _MAX_ROLLOUT_WORLDS)
+        nstate = mujoco.mj_stateSize(self.mj_model, _FULLPHYSICS)
+        ncontrol = mujoco.mj_stateSize(self.mj_model, _CONTROL_SPEC)
+        self._models = [self.mj_model] * worlds  # references, not copies
+        self._state0 = np.zeros((worlds, nstate))  # time 0, qpos 0, qvel 0
+        self._control = np.zeros((worlds, RC.N_SUBSTEPS, ncontrol))
+        self._state = np.zeros((worlds, RC.N_SUBSTEPS, nstate))
+        self._sensordata = np.zeros((worlds, RC.N_SUBSTEPS, self.mj_model.nsensordata))
+        self._dt = self.mj_model.opt.timestep
+        self._end_time = RC.N_SUBSTEPS * self._dt
+
+    def outcomes(self, scenes: reacher.Scene, actions: jax.Array) -> jax.Array:
+        """Outcomes [N, 24] (float32) of actions [N, 8] from rest in N scenes."""
+        targets = np.clip(np.asarray(actions, np.float64), -1.0, 1.0)
+        mocap = np.asarray(scenes.mocap_pos, np.float64).reshape(targets.shape[0], -1)
+        out = np.empty((targets.shape[0], RC.OUTCOME_SIZE), np.float32)
+        worlds = self._control.shape[0]
+        for start in range(0, targets.shape[0], worlds):
+            n = min(worlds, targets.shape[0] - start)
+            self._control[:n, :, : RC.NUM_JOINTS] = targets[start : start + n, None]
+            self._control[:n, :, RC.NUM_JOINTS :] = mocap[start : start + n, None]
+            self._pool.rollout(
+                self._models[:n],
+                self._datas,
+                self._state0[:n],
+                self._control[:n],
+                control_spec=_CONTROL_SPEC,
+                skip_checks=True,
+                nstep=RC.N_SUBSTEPS,
+                state=self._state[:n],
+                sensordata=self._sensordata[:n],
+            )
+            final = self._sensordata[:n, -1].astype(np.float32)
+            # mj_resetData sets time to 0, so a reset world ends at least one step early.
+            was_reset = np.abs(self._state[:n, -1, 0] - self._end_time) > 0.5 * self._dt
+            final[was_reset] = np.nan
+            out[start : start + n] = final
+        return jnp.asarray(out)
+
+
+def resolve_sim_backend(backend: str) -> SimBackend:
+    """``"auto"`` is ``"mujoco"`` on a CPU (C MuJoCo is faster there), else ``"mjx"``."""
+    if backend == "auto":
+        return "mujoco" if jax.default_backend() == "cpu" else "mjx"
+    if backend not in ("mjx", "mujoco"):
+        raise ValueError(f"sim_backend must be one of auto, mjx, mujoco; got {backend!r}")
+    return backend
+
+
+def make_reacher_simulator(
+    config_or_backend: configs.ReacherConfig | str, batch: int | None = None
+) -> ReacherSimulator:
+    """The reacher simulator of a config's ``sim_backend`` (or of a backend name).
+
+    Args:
+      config_or_backend: a ReacherConfig, or one of "auto", "mjx", "mujoco".
+      batch: worlds per compiled call; default the config's ``collect_batch``.
+    """
+    if isinstance(config_or_backend, str):
+        backend = config_or_backend
+        if batch is None:
+            raise ValueError("make_reacher_simulator needs a batch when given a backend name")
+    else:
+        backend = config_or_backend.sim_backend
+        batch = config_or_backend.collect_batch if batch is None else batch
+    cls = {"mjx": ReacherSimulator, "mujoco": MujocoReacherSimulator}[resolve_sim_backend(backend)]
+    return cls(reacher.make_model(), batch)
 
 
 def random_actions(key: jax.Array, n: int) -> jax.Array:

@@ -7,14 +7,13 @@ import time
 import numpy as np
 
 from mjx_affordance import checkpoint, data, metrics, pipeline, viz
-from mjx_affordance.envs import reacher
 
 
 def evaluate_run(out: pathlib.Path) -> dict:
     """Evaluates the latest checkpoint of a reacher run; writes ``metrics.json`` and PNGs."""
     out = pathlib.Path(out)
     config, model, state = pipeline.load_reacher_run(out)
-    sim = data.ReacherSimulator(reacher.make_model(), config.collect_batch)
+    sim = data.make_reacher_simulator(config)
     start = time.perf_counter()
     values, arrays = metrics.evaluate_reacher(config, model, state["params"], sim)
     eval_s = time.perf_counter() - start

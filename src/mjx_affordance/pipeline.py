@@ -19,7 +19,6 @@ import numpy as np
 from tqdm import tqdm
 
 from mjx_affordance import checkpoint, configs, data, training
-from mjx_affordance.envs import reacher
 
 _PROPOSER_CHUNK = 100  # proposer steps per compiled call (one progress update each)
 
@@ -90,7 +89,7 @@ def _compile(config: configs.ReacherConfig, model: training.ReacherModel, state,
         start = time.perf_counter()
         compiled[name] = jax.jit(fn).lower(*args).compile()
         seconds[name] = time.perf_counter() - start
-    sim = data.ReacherSimulator(reacher.make_model(), batch)
+    sim = data.make_reacher_simulator(config, batch)
     return _Compiled(sim=sim, **compiled, seconds=seconds)
 
 

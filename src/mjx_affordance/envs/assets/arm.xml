@@ -113,4 +113,17 @@ unused ones are parked under the floor. Servos: MuJoCo position actuators (see <
     <position name="pivot7" joint="pivot7" kp="140" kv="15.1667" ctrlrange="-1 1"/>
     <position name="pivot8" joint="pivot8" kp="104" kv="11.2667" ctrlrange="-1 1"/>
   </actuator>
+  <!-- The outcome (reacher.outcome): origins of segment2..segment8 (the ends of segment1..7), then
+       the tip site (the end of segment8). sensordata is the 24-number outcome; the C MuJoCo
+       backend (data.MujocoReacherSimulator) reads it. -->
+  <sensor>
+    <framepos name="end1" objtype="xbody" objname="segment2"/>
+    <framepos name="end2" objtype="xbody" objname="segment3"/>
+    <framepos name="end3" objtype="xbody" objname="segment4"/>
+    <framepos name="end4" objtype="xbody" objname="segment5"/>
+    <framepos name="end5" objtype="xbody" objname="segment6"/>
+    <framepos name="end6" objtype="xbody" objname="segment7"/>
+    <framepos name="end7" objtype="xbody" objname="segment8"/>
+    <framepos name="end8" objtype="site" objname="tip"/>
+  </sensor>
 </mujoco>
