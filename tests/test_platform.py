@@ -25,3 +25,20 @@ def test_nine_body_chain_kinematics_takes_milliseconds(reacher_model):
     per_call = (time.perf_counter() - start) / 10
     # With XLA's CPU fusion emitters on, this is ~3.6 s per call (design.md); without, ~2 ms.
     assert per_call < 0.1, f"kinematics took {per_call:.3f} s per call"
+
+
+def test_cpu_flag_is_skipped_with_a_gpu_plugin(monkeypatch):
+    # jaxlib's CUDA builds abort on the CPU-only flag, so configure() leaves it out there.
+    assert not platform._accelerator_plugin_installed()  # this machine has no GPU plugin
+
+    class FakeDist:
+        metadata = {"Name": "jax-cuda13-plugin"}
+
+    monkeypatch.setattr(platform.importlib.metadata, "distributions", lambda: [FakeDist()])
+    assert platform._accelerator_plugin_installed()
+    monkeypatch.setenv("JAX_PLATFORMS", "cpu")
+    assert not platform._accelerator_plugin_installed()
+    monkeypatch.delenv("JAX_PLATFORMS")
+    monkeypatch.setenv("XLA_FLAGS", "")
+    platform.configure()
+    assert platform.CPU_XLA_FLAG not in platform.os.environ["XLA_FLAGS"]

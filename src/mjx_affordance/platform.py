@@ -4,6 +4,7 @@ Entry points (the CLI, benchmarks, tests and notebooks) call :func:`configure` f
 modules never change process state on import.
 """
 
+import importlib.metadata
 import os
 import sys
 import warnings
@@ -18,6 +19,14 @@ def _backends_started() -> bool:
     return bool(xla_bridge is not None and getattr(xla_bridge, "_backends", None))
 
 
+def _accelerator_plugin_installed() -> bool:
+    """Whether a JAX GPU plugin is installed (and JAX is not pinned to the CPU)."""
+    if os.environ.get("JAX_PLATFORMS", "").strip().lower() == "cpu":
+        return False
+    names = (dist.metadata["Name"] or "" for dist in importlib.metadata.distributions())
+    return any(n.lower().replace("_", "-").startswith(("jax-cuda", "jax-rocm")) for n in names)
+
+
 def configure(*, compilation_cache: str | None = None) -> None:
     """Applies the CPU XLA flag and, optionally, JAX's persistent compilation cache.
 
@@ -25,10 +34,11 @@ def configure(*, compilation_cache: str | None = None) -> None:
       compilation_cache: a directory for JAX's persistent compilation cache, or None for none.
 
     The flag only takes effect if JAX has not yet created its CPU backend; a warning says so
-    otherwise.
+    otherwise. With a GPU plugin installed the flag is left out: the CUDA builds of jaxlib 0.11
+    do not know it and abort on it (the CPU then only runs host-side glue).
     """
     flags = os.environ.get("XLA_FLAGS", "")
-    if CPU_XLA_FLAG not in flags:
+    if CPU_XLA_FLAG not in flags and not _accelerator_plugin_installed():
         if _backends_started():
             warnings.warn(
                 f"JAX backends already started; {CPU_XLA_FLAG} not applied. Call "
