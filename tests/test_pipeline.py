@@ -38,15 +38,13 @@ def test_true_simulator_spread_beats_untrained_proposer(full_run):
     trained, _ = metrics.evaluate_reacher(config, model, restored["params"], sim)
     untrained_params = {
         **restored["params"],
-        "proposer": pipeline.initial_state(config, model, _opt(config))["params"]["proposer"],
+        "proposer": pipeline.initial_state(config, model, training.make_optimizers(config))[
+            "params"
+        ]["proposer"],
     }
     untrained, _ = metrics.evaluate_reacher(config, model, untrained_params, sim)
     assert trained["free_nn_spacing"] > untrained["free_nn_spacing"]
     assert 0 <= trained["free_coverage"] <= 1 and 0 <= trained["aware_fold_fraction"] <= 1
-
-
-def _opt(config):
-    return training.predictor_optimizer(config.predictor_lr), training.proposer_optimizer(config)
 
 
 def test_checkpoint_round_trip(full_run):

@@ -182,7 +182,7 @@ def train_reacher(
     out = pathlib.Path(out)
     checkpoint.prepare_run_dir(out, config.to_json(), resume=resume, overwrite=overwrite)
     model = training.make_reacher_model(config)
-    opt = (training.predictor_optimizer(config.predictor_lr), training.proposer_optimizer(config))
+    opt = training.make_optimizers(config)
     state = initial_state(config, model, opt)
     mngr = checkpoint.manager(out, config.checkpoint_keep)
     history = checkpoint.read_history(out)
@@ -198,7 +198,7 @@ def train_reacher(
     progress = tqdm(range(first, last), desc="stages", disable=not show_progress)
     for stage in progress:
         key = jax.random.fold_in(root, stage)
-        log = {"stage": stage, "compile_s": compiled.seconds if stage == first else {}}
+        log = {"stage": stage, "compile_s": {}}
         start = time.perf_counter()
         if stage == 0:
             state["dataset"] = _collect(
@@ -250,7 +250,7 @@ def load_reacher_run(
         raise FileNotFoundError(f"{out} holds no run (no {checkpoint.CONFIG_NAME})")
     config = configs.reacher_config_from_json(config_path.read_text())
     model = training.make_reacher_model(config)
-    opt = (training.predictor_optimizer(config.predictor_lr), training.proposer_optimizer(config))
+    opt = training.make_optimizers(config)
     like = initial_state(config, model, opt)
     mngr = checkpoint.manager(out, config.checkpoint_keep)
     step = mngr.latest_step()

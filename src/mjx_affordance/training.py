@@ -172,6 +172,11 @@ def proposer_optimizer(config: configs.ReacherConfig) -> optax.GradientTransform
     return optax.chain(optax.clip_by_global_norm(config.grad_clip), optax.adam(config.proposer_lr))
 
 
+def make_optimizers(config: configs.ReacherConfig) -> tuple:
+    """(predictor optimizer, proposer optimizer) of a run."""
+    return predictor_optimizer(config.predictor_lr), proposer_optimizer(config)
+
+
 def proposer_loss(model: ReacherModel, proposer_params, predictor_params, images, config):
     """Spread loss (paper: -min distance + 0.1 smoothness) averaged over images [B, 24, 24]."""
     params = {"predictor": predictor_params, "proposer": proposer_params}
