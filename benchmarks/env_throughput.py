@@ -22,7 +22,7 @@ and mjx-raw calls alternate, so load changes on a shared machine hit both alike)
 per second = B * n_substeps / time. "vs raw" is steps/s over mjx-raw's at the same robot and batch
 (for mjx-env: the env/raw ratio). Each row records the 1-minute load average before and after.
 
-The JSON (``--out``) is rewritten after each robot, so a crash keeps the robots already done.
+The JSON (``--out``) is rewritten after each batch size, so a crash or hang keeps what was done.
 On a 2-core CPU the default (batch 81, both robots) takes about 6 minutes; MJX compiles take
 20-75 s each there and one reacher action at B=1024 takes about 45 s.
 
@@ -35,6 +35,7 @@ Examples (from the repository root):
 import argparse
 import dataclasses
 import datetime
+import faulthandler
 import functools
 import importlib
 import importlib.metadata
@@ -45,8 +46,9 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 import jax
 import jax.numpy as jnp
@@ -460,6 +462,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument(
         "--c-threads", type=int, default=len(os.sched_getaffinity(0)), help="c-rollout threads"
     )
+    parser.add_argument(
+        "--hang-timeout", type=int, default=180, help="CPU: exit after this many s idle (0: off)"
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=None, help="JSON file for the results")
     args = parser.parse_args(argv)
@@ -476,19 +481,50 @@ def _write(results: dict, path: str | None) -> None:
             json.dump(results, f, indent=2)
 
 
-def bench_robot(name: str, args) -> list[dict]:
-    """mjx-env, mjx-raw and C MuJoCo rows of one robot at every batch size."""
+def bench_robot(name: str, args) -> Iterator[list[dict]]:
+    """Yields the mjx-env, mjx-raw and C MuJoCo rows of one robot, one batch size at a time."""
     work = _WORKLOADS[name]()
     all_data, all_actions = work.initial(jax.random.key(args.seed), max(args.batch_sizes))
-    rows = []
     for batch in sorted(args.batch_sizes):
         print(f"{name}: B={batch} ...", flush=True)
         data = jax.tree.map(lambda x, b=batch: x[:b], all_data)
         actions = all_actions[:batch]
-        rows += bench_mjx(work, data, actions, args)
+        rows = bench_mjx(work, data, actions, args)
         if batch <= args.c_max_batch:
             rows += bench_c(work, data, actions, args, batch == min(args.batch_sizes))
-    return rows
+        yield rows
+
+
+def _start_hang_watchdog(stall_s: float, results: dict, out: str | None) -> None:
+    """Ends the process, keeping what was measured, once it used < 1 % CPU for ``stall_s`` s.
+
+    For the CPU backend: jaxlib 0.10.2's batched LAPACK kernels (the Cholesky of MJX's Newton
+    solver, ``lapack_spotrf_ffi``) split their batch over XLA's intra-op thread pool and wait for
+    it; when as many run at once as the pool has threads, every worker waits and the process hangs
+    for good (the hexapod on a 2-core CPU, batch 81 and up; gdb shows the workers parked in
+    ``jax::ParallelBatchMap`` -> ``BlockingCounter::Wait``).
+    """
+
+    def watch():
+        samples = [(time.monotonic(), time.process_time())]  # CPU s of all threads
+        while True:
+            time.sleep(5.0)
+            now, cpu = time.monotonic(), time.process_time()
+            samples = [x for x in samples if x[0] > now - 2 * stall_s] + [(now, cpu)]
+            old = [c for t, c in samples if t <= now - stall_s]
+            if old and cpu - old[-1] < 0.01 * stall_s:
+                break
+        message = f"hung: under 1 % CPU for {stall_s:.0f} s; stacks on stderr, exiting"
+        print(message, flush=True)
+        faulthandler.dump_traceback(all_threads=True)
+        results["errors"].append({"error": message})
+        add_ratios(results["rows"])
+        results["table"] = format_table(results["rows"])
+        print(results["table"], flush=True)
+        _write(results, out)
+        os._exit(3)
+
+    threading.Thread(target=watch, daemon=True).start()
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -506,14 +542,17 @@ def main(argv: list[str] | None = None) -> dict:
     env = environment()
     results = {**env, "args": vars(args), "rows": rows, "errors": errors}
     print(f"device: {env['device']} ({env['cpu']}, {env['cpu_count']} CPUs)", flush=True)
+    if env["platform"] == "cpu" and args.hang_timeout > 0:  # a GPU call leaves the CPU idle
+        _start_hang_watchdog(args.hang_timeout, results, args.out)
     in_process = set(args.impls) - {"mjx-testspeed"}
     for name in args.robots if in_process else []:
         try:
-            rows += bench_robot(name, args)
+            for batch_rows in bench_robot(name, args):
+                rows += batch_rows
+                _write(results, args.out)  # partial results survive a later crash or hang
         except Exception as err:  # keep the other robots' numbers
             errors.append({"robot": name, "error": f"{type(err).__name__}: {err}"})
             print(f"{name}: FAILED {errors[-1]['error']}", flush=True)
-        _write(results, args.out)  # partial results survive a later crash
     add_ratios(rows)
     results["table"] = format_table(rows)
     print(results["table"])
