@@ -28,6 +28,7 @@ def evaluate_run(out: pathlib.Path) -> dict:
     )
     values["wall_clock_evaluate_s"] = eval_s - sum(sim.compile_seconds.values())
     values["wall_clock_evaluate_compile_s"] = sum(sim.compile_seconds.values())
+    values["evaluation_sim"] = type(sim).__name__  # which physics backend measured the outcomes
     checkpoint.write_atomic(out / "metrics.json", json.dumps(values, indent=2, sort_keys=True))
     side = config.grid_side
     viz.plot_outcome_grid(

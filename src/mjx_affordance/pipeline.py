@@ -198,7 +198,7 @@ def train_reacher(
     progress = tqdm(range(first, last), desc="stages", disable=not show_progress)
     for stage in progress:
         key = jax.random.fold_in(root, stage)
-        log = {"stage": stage, "compile_s": {}}
+        log = {"stage": stage, "compile_s": {}, "sim": type(compiled.sim).__name__}
         start = time.perf_counter()
         if stage == 0:
             state["dataset"] = _collect(
