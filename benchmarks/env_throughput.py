@@ -23,11 +23,12 @@ per second = B * n_substeps / time. "vs raw" is steps/s over mjx-raw's at the sa
 (for mjx-env: the env/raw ratio). Each row records the 1-minute load average before and after.
 
 The JSON (``--out``) is rewritten after each batch size, so a crash or hang keeps what was done.
-On a 2-core CPU the default (batch 81, both robots) takes about 6 minutes; MJX compiles take
-20-75 s each there and one reacher action at B=1024 takes about 45 s.
+On a 2-core CPU, pin it to one core (``taskset -c 0``): with jaxlib 0.10.2 the hexapod deadlocks
+on two (see ``_start_hang_watchdog``), and MJX runs about as fast on one. The default (batch 81,
+both robots) then takes about 4 minutes; MJX compiles take 15-30 s each (up to 75 s under load).
 
 Examples (from the repository root):
-  python benchmarks/env_throughput.py                      # CPU default
+  taskset -c 0 python benchmarks/env_throughput.py         # CPU default
   python benchmarks/env_throughput.py --robots reacher hexapod \
       --batch-sizes 81 1024 8192 32768 --out results.json  # GPU
 """
@@ -332,9 +333,9 @@ def _run_watched(cmd: list[str], timeout: float, stall_s: float) -> tuple[int | 
 def run_testspeed(work_name: str, xml_path: str, mj_model, n_steps: int, batch: int, args) -> dict:
     """Runs ``mujoco.mjx.testspeed`` in a subprocess; returns its row (or one with an error).
 
-    A run is killed once it has used no CPU time for ``args.testspeed_stall`` s: on a 2-core CPU
-    (jax 0.10.2), 3 of 5 testspeed runs on the hexapod hung in their first execution with every
-    thread idle (testspeed uses pmap; mjx-raw, the same physics under jit + vmap, never hung).
+    A run is killed once it has used < 1 % CPU for ``args.testspeed_stall`` s: on a 2-core CPU
+    (jaxlib 0.10.2), 4 of 7 hexapod runs at batch 81 or 1024 hung in their first execution, every
+    thread idle (the LAPACK deadlock described at :func:`_start_hang_watchdog`).
     """
     settings = _solver_settings(mj_model)
     cmd = [sys.executable, "-m", "mujoco.mjx.testspeed", f"--mjcf={xml_path}"]
