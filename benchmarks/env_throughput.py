@@ -99,6 +99,7 @@ def _xml_path(xml_name: str) -> str:
 
 
 def _reacher() -> Workload:
+    from mjx_affordance import data
     from mjx_affordance.envs import reacher
     from mjx_affordance.envs import reacher_constants as C
 
@@ -107,10 +108,9 @@ def _reacher() -> Workload:
     @functools.partial(jax.jit, static_argnums=1)
     def initial(key, batch):
         scene_key, action_key = jax.random.split(key)
-        scenes = jax.vmap(reacher.sample_scene)(jax.random.split(scene_key, batch))
-        data = jax.vmap(functools.partial(reacher.rest_data, model))(scenes)
-        actions = jax.random.uniform(action_key, (batch, C.NUM_JOINTS), minval=-1.0, maxval=1.0)
-        return data, actions
+        scenes = data.sample_scenes(scene_key, batch)
+        rest = jax.vmap(functools.partial(reacher.rest_data, model))(scenes)
+        return rest, data.random_actions(action_key, batch)
 
     return Workload(
         name="reacher",
