@@ -42,10 +42,12 @@ class ReacherConfig:
     predictor_batch: int = 100
     predictor_lr: float = 2.5e-4
     predictor_lr_late: float = 1e-4
-    # Proposer (original: Adam 1e-5, 100 scenes x 81 grid points per step).
-    proposer_steps: int = 4000  # per cycle
+    # Proposer (original: Adam 1e-5 for 100 epochs of ~2850 steps, 100 scenes x 81 grid points
+    # per step). Here 10x the rate for ~1/10 of the steps: Adam moves each weight by at most
+    # ~lr per step, so 3 x 10 000 steps at 1e-4 allow the displacement of 285 000 at 1e-5.
+    proposer_steps: int = 10_000  # per cycle
     proposer_batch: int = 100
-    proposer_lr: float = 1e-5
+    proposer_lr: float = 1e-4
     spread_objective: SpreadObjective = "min"
     smoothness_weight: float = 0.1
     softmin_temperature: float = 0.1
