@@ -165,19 +165,204 @@ REACHER_PRESETS["tiny"] = dataclasses.replace(
 )
 
 
+NllForm = Literal["standard", "original"]
+SigmaForm = Literal["original", "mean_sigma"]
+
+
+@dataclasses.dataclass(frozen=True)
+class HexapodConfig:
+    """Algorithm 1 on the hexapod (paper: "Closed loop control"; original-code.md section 3).
+
+    States are the 24 sensors with the body's xy taken relative to the start of the playout (or of
+    the plan): the networks are translation invariant in the plane, so the controller can re-plan
+    from wherever the robot has walked to.
+    """
+
+    robot: Literal["hexapod"] = "hexapod"
+    seed: int = 0
+    grid_side: int = 7  # original MESH = 7 (49 gaits); 9 works too
+    symmetric_grid: bool = True
+    horizon: int = 5  # time points of one policy (original ACTION = 5: 10 gait cycles)
+    playout_length: int = 10  # time points of a recorded playout (original LEN = 10)
+    # Data (original: 10 000 random playouts, then 1000 proposer playouts per cycle).
+    random_playouts: int = 10_000
+    random_action_scale: float = 0.25  # U(-scale, scale) per clock coefficient
+    proposer_playouts_per_cycle: int = 1000
+    # Proposer playouts: a random grid point, closed loop on the TRUE state, plus U(-n, n) noise on
+    # every coefficient (original: U(-0.0025, 0.0025), ~20 near-copies of each policy; larger
+    # noise explores around the grid).
+    proposer_noise: float = 0.025
+    collect_batch: int = 1000  # worlds per MJX call
+    # Cycles (Algorithm 1): stop once the TRUE outcome grid agrees with the predicted one after the
+    # proposer's training (median distance <= agreement_tolerance * the true grid's largest
+    # displacement), after at least min_cycles; at most max_cycles (original: 5-10 by hand).
+    min_cycles: int = 2
+    max_cycles: int = 8
+    agreement_tolerance: float = 0.1
+    # Networks (original sizes: predictor HIDDEN2 = 256, proposer HIDDEN = 128).
+    predictor_hidden: int = 256
+    proposer_hidden: int = 128
+    residual_scale: float = 0.2
+    input_noise_std: float = 0.02  # predictor input noise in training
+    action_scale: float = 0.3  # proposer bound: 0.3 tanh
+    # Predictor: Gaussian NLL over multi-step unrolls from the playout start (the rest state).
+    nll_form: NllForm = "standard"
+    predictor_epochs_first: int = 100  # cycle 0, from scratch (original: 30-100, "a few hundred")
+    predictor_epochs: int = 20  # later cycles (original: "~10 near convergence")
+    predictor_batch: int = 50  # playouts per step (original 20)
+    predictor_lr: float = 1e-3  # annealed geometrically to predictor_lr_late (original: by hand)
+    predictor_lr_late: float = 1e-4
+    # Proposer (original: Adam 1e-4, 1000 steps per cycle from the one rest state).
+    proposer_steps: int = 1000
+    proposer_lr: float = 1e-4
+    spread_objective: SpreadObjective = "min"
+    softmin_temperature: float = 0.1
+    smoothness_weight: float = 0.0  # over the final displacements (original: commented out)
+    # Uncertainty regulariser +alpha * log-uncertainty of the final step, switched on once the
+    # predicted grid's minimum spacing first exceeds regulariser_on_spacing (physical units).
+    sigma_alpha: float = 0.01
+    sigma_form: SigmaForm = "original"
+    regulariser_on_spacing: float = 1.0
+    grad_clip: float = 1.0
+    # Evaluation on the true simulator.
+    walk_targets: int = 20
+    coverage_cell: float = 1.0  # side of the plane cells counted by the "unique cells" coverage
+    checkpoint_keep: int = 2
+
+    def validate(self) -> "HexapodConfig":
+        """Raises ValueError naming the first bad field and its allowed range."""
+        _at_least(self, "grid_side", 2)
+        for name in (
+            "horizon", "playout_length", "random_playouts", "collect_batch", "predictor_hidden",
+            "proposer_hidden", "predictor_epochs_first", "predictor_batch", "walk_targets",
+            "checkpoint_keep", "max_cycles",
+        ):  # fmt: skip
+            _at_least(self, name, 1)
+        for name in ("proposer_playouts_per_cycle", "predictor_epochs", "proposer_steps",
+                     "min_cycles"):  # fmt: skip
+            _at_least(self, name, 0)
+        for name in ("random_action_scale", "predictor_lr", "predictor_lr_late", "proposer_lr",
+                     "softmin_temperature", "grad_clip", "coverage_cell", "residual_scale",
+                     "action_scale", "agreement_tolerance"):  # fmt: skip
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        for name in ("proposer_noise", "input_noise_std", "smoothness_weight", "sigma_alpha",
+                     "regulariser_on_spacing"):  # fmt: skip
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.horizon > self.playout_length:
+            raise ValueError(
+                f"horizon ({self.horizon}) must be <= playout_length ({self.playout_length})"
+            )
+        if self.min_cycles > self.max_cycles:
+            raise ValueError(
+                f"min_cycles ({self.min_cycles}) must be <= max_cycles ({self.max_cycles})"
+            )
+        if self.predictor_batch > self.random_playouts:
+            raise ValueError(
+                f"predictor_batch ({self.predictor_batch}) must be <= random_playouts "
+                f"({self.random_playouts})"
+            )
+        for name, allowed in (("spread_objective", ("min", "softmin", "nn")),
+                              ("nll_form", ("standard", "original")),
+                              ("sigma_form", ("original", "mean_sigma"))):  # fmt: skip
+            if getattr(self, name) not in allowed:
+                raise ValueError(
+                    f"{name} must be one of {', '.join(allowed)}; got {getattr(self, name)!r}"
+                )
+        return self
+
+    @property
+    def capacity(self) -> int:
+        """Total playouts the experience dataset will hold."""
+        return self.random_playouts + self.max_cycles * self.proposer_playouts_per_cycle
+
+    def to_json(self) -> str:
+        return json.dumps(dataclasses.asdict(self), indent=2, sort_keys=True)
+
+
+HEXAPOD_PRESETS = {
+    "paper": HexapodConfig(),
+    # A few minutes on a 2-core CPU.
+    "quick": HexapodConfig(
+        random_playouts=600,
+        proposer_playouts_per_cycle=100,
+        collect_batch=100,
+        min_cycles=1,
+        max_cycles=2,
+        predictor_hidden=128,
+        proposer_hidden=64,
+        predictor_epochs_first=30,
+        predictor_epochs=5,
+        predictor_batch=20,
+        proposer_steps=300,
+        proposer_lr=1e-3,
+        walk_targets=4,
+    ),
+}
+HEXAPOD_PRESETS["tiny"] = dataclasses.replace(
+    HEXAPOD_PRESETS["quick"],
+    grid_side=3,
+    horizon=2,
+    playout_length=3,
+    random_playouts=40,
+    proposer_playouts_per_cycle=20,
+    collect_batch=20,
+    min_cycles=1,
+    max_cycles=1,
+    predictor_hidden=32,
+    proposer_hidden=16,
+    predictor_epochs_first=3,
+    predictor_epochs=2,
+    predictor_batch=10,
+    proposer_steps=100,
+    walk_targets=2,
+)
+
+
+def hexapod_config(preset: str = "paper", **overrides) -> HexapodConfig:
+    """A validated hexapod preset with field overrides."""
+    return _preset(HEXAPOD_PRESETS, HexapodConfig, preset, overrides)
+
+
+def hexapod_config_from_json(text: str) -> HexapodConfig:
+    """The inverse of ``HexapodConfig.to_json`` (validated)."""
+    return _from_json(HexapodConfig, "hexapod", text)
+
+
+def _preset(presets: dict, cls, preset: str, overrides: dict):
+    if preset not in presets:
+        raise ValueError(f"unknown preset {preset!r}; allowed: {sorted(presets)}")
+    unknown = set(overrides) - {f.name for f in dataclasses.fields(cls)}
+    if unknown:
+        raise ValueError(f"unknown {cls.__name__} fields: {sorted(unknown)}")
+    return dataclasses.replace(presets[preset], **overrides).validate()
+
+
+def _from_json(cls, robot: str, text: str):
+    fields = json.loads(text)
+    if fields.get("robot") != robot:
+        raise ValueError(f"config is for robot {fields.get('robot')!r}, not {robot!r}")
+    return cls(**fields).validate()
+
+
+def config_from_json(text: str):
+    """A run's config of either robot, from its JSON."""
+    robot = json.loads(text).get("robot")
+    if robot not in CONFIGS:
+        raise ValueError(f"config is for unknown robot {robot!r}; allowed: {sorted(CONFIGS)}")
+    return _from_json(CONFIGS[robot], robot, text)
+
+
 def reacher_config(preset: str = "paper", **overrides) -> ReacherConfig:
     """A validated reacher preset with field overrides."""
-    if preset not in REACHER_PRESETS:
-        raise ValueError(f"unknown preset {preset!r}; allowed: {sorted(REACHER_PRESETS)}")
-    unknown = set(overrides) - {f.name for f in dataclasses.fields(ReacherConfig)}
-    if unknown:
-        raise ValueError(f"unknown ReacherConfig fields: {sorted(unknown)}")
-    return dataclasses.replace(REACHER_PRESETS[preset], **overrides).validate()
+    return _preset(REACHER_PRESETS, ReacherConfig, preset, overrides)
 
 
 def reacher_config_from_json(text: str) -> ReacherConfig:
     """The inverse of ``ReacherConfig.to_json`` (validated)."""
-    fields = json.loads(text)
-    if fields.get("robot") != "reacher":
-        raise ValueError(f"config is for robot {fields.get('robot')!r}, not 'reacher'")
-    return ReacherConfig(**fields).validate()
+    return _from_json(ReacherConfig, "reacher", text)
+
+
+CONFIGS = {"reacher": ReacherConfig, "hexapod": HexapodConfig}
+PRESETS = {"reacher": REACHER_PRESETS, "hexapod": HEXAPOD_PRESETS}

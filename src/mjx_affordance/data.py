@@ -24,6 +24,7 @@ from mujoco import rollout as mj_rollout
 
 from mjx_affordance import configs
 from mjx_affordance.envs import reacher
+from mjx_affordance.envs import hexapod_constants as HC
 from mjx_affordance.envs import reacher_constants as RC
 
 SimBackend = Literal["mjx", "mujoco"]
@@ -63,19 +64,57 @@ def empty_reacher_dataset(capacity: int) -> ReacherDataset:
 
 def add(dataset: ReacherDataset, images, actions, outcomes) -> ReacherDataset:
     """Appends rows ([n, ...] each). Raises ValueError if they do not fit."""
-    n = actions.shape[0]
+    return _append(dataset, images=images, actions=actions, outcomes=outcomes)
+
+
+def _append(dataset, **rows):
+    """Writes ``rows`` (name -> [n, ...]) after the dataset's ``size`` valid rows."""
+    n = next(iter(rows.values())).shape[0]
     size = int(dataset.size)
     if size + n > dataset.capacity:
         raise ValueError(f"dataset full: {size} + {n} rows > capacity {dataset.capacity}")
-    put = lambda buf, rows: jax.lax.dynamic_update_slice_in_dim(
-        buf, rows.astype(buf.dtype), size, 0
+    put = lambda buf, new: jax.lax.dynamic_update_slice_in_dim(buf, new.astype(buf.dtype), size, 0)
+    updates = {name: put(getattr(dataset, name), value) for name, value in rows.items()}
+    return dataset.replace(**updates, size=dataset.size + n)
+
+
+@struct.dataclass
+class HexapodDataset:
+    """Recorded playouts, the first ``size`` of them valid.
+
+    States are sensor vectors ([24], envs/hexapod.py) with the body's xy relative to the playout's
+    start (``hexapod.relative_sensors``), so every start has xy = 0.
+
+    Attributes:
+      starts: [capacity, 24] state before the first time point (the settled rest state).
+      actions: [capacity, L, 36] clock coefficients of the L time points.
+      states: [capacity, L, 24] state after each time point.
+      size: [] int32.
+    """
+
+    starts: jax.Array
+    actions: jax.Array
+    states: jax.Array
+    size: jax.Array
+
+    @property
+    def capacity(self) -> int:
+        return self.actions.shape[0]
+
+
+def empty_hexapod_dataset(capacity: int, playout_length: int) -> HexapodDataset:
+    """An empty dataset with room for ``capacity`` playouts of ``playout_length`` time points."""
+    return HexapodDataset(
+        starts=jnp.zeros((capacity, HC.SENSOR_SIZE), jnp.float32),
+        actions=jnp.zeros((capacity, playout_length, HC.ACTION_SIZE), jnp.float32),
+        states=jnp.zeros((capacity, playout_length, HC.SENSOR_SIZE), jnp.float32),
+        size=jnp.zeros((), jnp.int32),
     )
-    return dataset.replace(
-        images=put(dataset.images, images),
-        actions=put(dataset.actions, actions),
-        outcomes=put(dataset.outcomes, outcomes),
-        size=dataset.size + n,
-    )
+
+
+def add_playouts(dataset: HexapodDataset, starts, actions, states) -> HexapodDataset:
+    """Appends playouts ([n, ...] each). Raises ValueError if they do not fit."""
+    return _append(dataset, starts=starts, actions=actions, states=states)
 
 
 class ReacherSimulator:

@@ -136,6 +136,15 @@ def sensors(data: mjx.Data) -> jax.Array:
     )
 
 
+def relative_sensors(state: jax.Array, origin: jax.Array) -> jax.Array:
+    """Sensor vectors [..., 24] with the body's xy taken relative to ``origin``'s [..., 24].
+
+    The networks see states in this form (translation invariant in the plane): a playout's states
+    relative to its start, a plan's relative to the state it starts from.
+    """
+    return jnp.concatenate([state[..., :2] - origin[..., :2], state[..., 2:]], axis=-1)
+
+
 def body_xy(data: mjx.Data) -> jax.Array:
     """The body's in-plane position, [2]."""
     return data.qpos[:2]
