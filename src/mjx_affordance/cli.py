@@ -7,7 +7,7 @@ Examples::
 
     mjx-affordance train reacher --preset quick --out runs/quick
     mjx-affordance train reacher --preset quick --out runs/quick --resume
-    mjx-affordance train reacher --preset paper --out runs/paper --set proposer_lr=3e-5 proposer_steps=20000
+    mjx-affordance train reacher --preset paper --out runs/paper --set proposer_lr=3e-5
     mjx-affordance evaluate runs/quick
     mjx-affordance demo --out runs/demo
 """

@@ -23,8 +23,8 @@ from mujoco import mjx
 from mujoco import rollout as mj_rollout
 
 from mjx_affordance import configs
-from mjx_affordance.envs import reacher
 from mjx_affordance.envs import hexapod_constants as HC
+from mjx_affordance.envs import reacher
 from mjx_affordance.envs import reacher_constants as RC
 
 SimBackend = Literal["mjx", "mujoco"]
