@@ -43,8 +43,9 @@ class ReacherConfig:
     predictor_lr: float = 2.5e-4
     predictor_lr_late: float = 1e-4
     # Proposer (original: Adam 1e-5 for 100 epochs of ~2850 steps, 100 scenes x 81 grid points
-    # per step). Here 10x the rate for ~1/10 of the steps: Adam moves each weight by at most
-    # ~lr per step, so 3 x 10 000 steps at 1e-4 allow the displacement of 285 000 at 1e-5.
+    # per step). Here 10x the rate for fewer steps: Adam moves each weight by at most ~lr per
+    # step, so 10 000 steps at 1e-4 in each of the cycles + 2 stages allow at least the
+    # displacement of 285 000 at 1e-5.
     proposer_steps: int = 10_000  # per cycle
     proposer_batch: int = 100
     proposer_lr: float = 1e-4

@@ -1,17 +1,22 @@
-"""Algorithm 1 on the reacher, end to end: the host loop (NOT pure: it logs, times, checkpoints).
+"""Algorithm 1, end to end: the host loop (NOT pure: it logs, times, checkpoints).
 
-Stages (each ends with a checkpoint):
+:func:`run` is shared by both robots. An *experiment* (``ReacherExperiment`` here,
+``hexapod_pipeline.HexapodExperiment``) says what a stage does; the loop prepares the run
+directory, restores a checkpoint to resume from, compiles, runs the stages with a progress bar,
+stops loudly on non-finite numbers, and checkpoints after every stage. Every random draw of a stage
+comes from ``fold_in(key(seed), stage)``, so a resumed run repeats an uninterrupted one exactly.
+
+Reacher stages (each ends with a checkpoint):
   0            collect ``random_samples`` random actions, train predictor, train proposer
   1..cycles    collect ``proposer_samples_per_cycle`` proposer actions + noise, train both again
   cycles + 1   train a fresh predictor on the whole dataset (paper: "from scratch"), then the
                proposer on it
-Every random draw comes from ``fold_in(key(seed), stage)``, so a resumed run repeats an
-uninterrupted one exactly.
 """
 
 import dataclasses
 import pathlib
 import time
+from typing import Protocol
 
 import jax
 import jax.numpy as jnp
@@ -23,12 +28,91 @@ from mjx_affordance import checkpoint, configs, data, training
 _PROPOSER_CHUNK = 100  # proposer steps per compiled call (one progress update each)
 
 
-def _raise_if_not_finite(values: dict, stage: int, what: str) -> None:
+def raise_if_not_finite(values: dict, stage: int, what: str) -> None:
+    """FloatingPointError naming the first non-finite entry (numbers, lists or arrays)."""
     for name, value in values.items():
-        if not np.all(np.isfinite(value)):
+        if isinstance(value, dict):
+            raise_if_not_finite(value, stage, what)
+        elif isinstance(value, str | bool) or value is None:
+            continue
+        elif not np.all(np.isfinite(np.asarray(value, dtype=np.float64))):
             raise FloatingPointError(
                 f"non-finite {name} in {what} at stage {stage}; the last good checkpoint is kept"
             )
+
+
+class Experiment(Protocol):
+    """What :func:`run` needs of a robot's Algorithm 1."""
+
+    config: object  # frozen dataclass with .validate() and .to_json()
+    max_stages: int
+
+    def initial_state(self) -> dict:
+        """Parameters, optimizer states and an empty dataset (the checkpoint's structure)."""
+
+    def compile(self, state: dict) -> dict:
+        """Compiles the jitted functions ahead of time; returns {name: seconds}."""
+
+    def run_stage(self, stage: int, state: dict, key, progress) -> tuple[dict, dict]:
+        """One stage; returns the new state and its JSON-able log (seconds, losses, metrics)."""
+
+    def finished(self, history: list[dict]) -> bool:
+        """Whether the stages in ``history`` complete the run (before ``max_stages``)."""
+
+
+def run(
+    experiment: Experiment,
+    out: pathlib.Path,
+    *,
+    resume: bool = False,
+    overwrite: bool = False,
+    show_progress: bool = True,
+    max_stages: int | None = None,
+) -> dict:
+    """Runs (or resumes) an experiment's stages; returns the last state. Writes ``out``.
+
+    Args:
+      resume: continue from the last complete checkpoint in ``out``.
+      overwrite: delete the run in ``out`` first.
+      show_progress: a tqdm progress bar.
+      max_stages: stop after this many stages of this call (resume later to finish).
+    """
+    config = experiment.config.validate()
+    out = pathlib.Path(out)
+    checkpoint.prepare_run_dir(out, config.to_json(), resume=resume, overwrite=overwrite)
+    state = experiment.initial_state()
+    mngr = checkpoint.manager(out, config.checkpoint_keep)
+    history = checkpoint.read_history(out)
+    first = 0
+    if resume and mngr.latest_step() is not None:
+        first = mngr.latest_step() + 1
+        state = checkpoint.restore(mngr, first - 1, state)
+        history = history[:first]
+    if experiment.finished(history) or first >= experiment.max_stages:
+        mngr.close()
+        return state
+    compile_seconds = experiment.compile(state)
+    root = jax.random.key(config.seed)
+    last = (
+        experiment.max_stages
+        if max_stages is None
+        else min(experiment.max_stages, first + max_stages)
+    )
+    progress = tqdm(range(first, last), desc="stages", disable=not show_progress)
+    for stage in progress:
+        state, log = experiment.run_stage(stage, state, jax.random.fold_in(root, stage), progress)
+        log = {"stage": stage, **log}
+        if stage == first:
+            log["compile_s"] = {**compile_seconds, **log.get("compile_s", {})}
+        raise_if_not_finite(log, stage, "the stage's results")
+        checkpoint.save(mngr, stage, state)
+        history.append(log)
+        checkpoint.write_history(out, history)
+        if experiment.finished(history):
+            break
+    progress.close()
+    mngr.close()
+    return state
 
 
 @dataclasses.dataclass
@@ -117,7 +201,7 @@ def _collect(compiled: _Compiled, key, n: int, dataset, stage: int, params=None)
         else:
             actions = compiled.proposer_actions(params, images, act_key)
         outcomes = compiled.sim.outcomes(scenes, actions)
-        _raise_if_not_finite({"physics outcome": outcomes}, stage, "collection")
+        raise_if_not_finite({"physics outcome": outcomes}, stage, "collection")
         take = min(n - done, actions.shape[0])
         dataset = data.add(dataset, images[:take], actions[:take], outcomes[:take])
         done += take
@@ -161,45 +245,31 @@ def _train_proposer(config, compiled, state, key, progress) -> tuple[dict, dict]
     return new, {f"proposer_{name}": values for name, values in history.items()}
 
 
-def train_reacher(
-    config: configs.ReacherConfig,
-    out: pathlib.Path,
-    *,
-    resume: bool = False,
-    overwrite: bool = False,
-    show_progress: bool = True,
-    max_stages: int | None = None,
-) -> dict:
-    """Runs (or resumes) Algorithm 1; returns the last state. Writes ``out`` (see checkpoint.py).
+class ReacherExperiment:
+    """The reacher's Algorithm 1 (module docstring) for :func:`run`."""
 
-    Args:
-      resume: continue from the last complete checkpoint in ``out``.
-      overwrite: delete the run in ``out`` first.
-      show_progress: a tqdm progress bar.
-      max_stages: stop after this many stages of this call (resume later to finish).
-    """
-    config.validate()
-    out = pathlib.Path(out)
-    checkpoint.prepare_run_dir(out, config.to_json(), resume=resume, overwrite=overwrite)
-    model = training.make_reacher_model(config)
-    opt = training.make_optimizers(config)
-    state = initial_state(config, model, opt)
-    mngr = checkpoint.manager(out, config.checkpoint_keep)
-    history = checkpoint.read_history(out)
-    first = 0
-    if resume and mngr.latest_step() is not None:
-        first = mngr.latest_step() + 1
-        state = checkpoint.restore(mngr, first - 1, state)
-        history = history[:first]
-    compiled = _compile(config, model, state, opt)
-    n_stages = config.cycles + 2
-    root = jax.random.key(config.seed)
-    last = n_stages if max_stages is None else min(n_stages, first + max_stages)
-    progress = tqdm(range(first, last), desc="stages", disable=not show_progress)
-    for stage in progress:
-        key = jax.random.fold_in(root, stage)
-        log = {"stage": stage, "compile_s": {}, "sim": type(compiled.sim).__name__}
+    def __init__(self, config: configs.ReacherConfig):
+        self.config = config.validate()
+        self.model = training.make_reacher_model(config)
+        self.opt = training.make_optimizers(config)
+        self.max_stages = config.cycles + 2
+        self.compiled = None
+
+    def initial_state(self) -> dict:
+        return initial_state(self.config, self.model, self.opt)
+
+    def compile(self, state: dict) -> dict:
+        self.compiled = _compile(self.config, self.model, state, self.opt)
+        return self.compiled.seconds
+
+    def finished(self, history: list[dict]) -> bool:
+        return len(history) >= self.max_stages
+
+    def run_stage(self, stage: int, state: dict, key, progress) -> tuple[dict, dict]:
+        config, compiled = self.config, self.compiled
+        log = {"compile_s": {}, "sim": type(compiled.sim).__name__}
         start = time.perf_counter()
+        sim_compile_before = sum(compiled.sim.compile_seconds.values())
         if stage == 0:
             state["dataset"] = _collect(
                 compiled, jax.random.fold_in(key, 1), config.random_samples, state["dataset"], stage
@@ -210,34 +280,45 @@ def train_reacher(
                 state["dataset"], stage, state["params"],
             )  # fmt: skip
         else:  # final: a fresh predictor on the whole dataset
-            fresh = initial_state(config, model, opt)
+            fresh = self.initial_state()
             state["params"] = {**state["params"], "predictor": fresh["params"]["predictor"]}
             state["predictor_opt"] = fresh["predictor_opt"]
-        log["collect_s"] = time.perf_counter() - start
-        if stage == first:
-            log["compile_s"] = {**compiled.seconds, **compiled.sim.compile_seconds}
-            log["collect_s"] -= sum(compiled.sim.compile_seconds.values())
+        sim_compile = sum(compiled.sim.compile_seconds.values()) - sim_compile_before
+        log["collect_s"] = time.perf_counter() - start - sim_compile
+        if sim_compile:
+            log["compile_s"] = dict(compiled.sim.compile_seconds)
         log["dataset_size"] = int(state["dataset"].size)
         start = time.perf_counter()
-        epochs = config.final_predictor_epochs if stage == n_stages - 1 else config.predictor_epochs
+        last = stage == self.max_stages - 1
+        epochs = config.final_predictor_epochs if last else config.predictor_epochs
         state, predictor_log = _train_predictor(
             config, compiled, state, jax.random.fold_in(key, 2), epochs, progress
         )
         log["predictor_s"] = time.perf_counter() - start
-        _raise_if_not_finite(predictor_log, stage, "predictor training")
+        raise_if_not_finite(predictor_log, stage, "predictor training")
         start = time.perf_counter()
         state, proposer_log = _train_proposer(
             config, compiled, state, jax.random.fold_in(key, 3), progress
         )
         log["proposer_s"] = time.perf_counter() - start
-        _raise_if_not_finite(proposer_log, stage, "proposer training")
-        log.update(predictor_log)
-        log.update(proposer_log)
-        checkpoint.save(mngr, stage, state)
-        history.append(log)
-        checkpoint.write_history(out, history)
-    mngr.close()
-    return state
+        raise_if_not_finite(proposer_log, stage, "proposer training")
+        return state, {**log, **predictor_log, **proposer_log}
+
+
+def train_reacher(
+    config: configs.ReacherConfig,
+    out: pathlib.Path,
+    *,
+    resume: bool = False,
+    overwrite: bool = False,
+    show_progress: bool = True,
+    max_stages: int | None = None,
+) -> dict:
+    """Runs (or resumes) Algorithm 1 on the reacher; returns the last state (see :func:`run`)."""
+    return run(
+        ReacherExperiment(config), out, resume=resume, overwrite=overwrite,
+        show_progress=show_progress, max_stages=max_stages,
+    )  # fmt: skip
 
 
 def load_reacher_run(
