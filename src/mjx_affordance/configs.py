@@ -211,6 +211,7 @@ class HexapodConfig:
     predictor_epochs_first: int = 100  # cycle 0, from scratch (original: 30-100, "a few hundred")
     predictor_epochs: int = 20  # later cycles (original: "~10 near convergence")
     predictor_batch: int = 50  # playouts per step (original 20)
+    test_size: int = 500  # held-out random playouts (the original kept none)
     predictor_lr: float = 1e-3  # annealed geometrically to predictor_lr_late (original: by hand)
     predictor_lr_late: float = 1e-4
     # Proposer (original: Adam 1e-4, 1000 steps per cycle from the one rest state).
@@ -259,10 +260,11 @@ class HexapodConfig:
             raise ValueError(
                 f"min_cycles ({self.min_cycles}) must be <= max_cycles ({self.max_cycles})"
             )
-        if self.predictor_batch > self.random_playouts:
+        _at_least(self, "test_size", 1)
+        if self.test_size + self.predictor_batch > self.random_playouts:
             raise ValueError(
-                f"predictor_batch ({self.predictor_batch}) must be <= random_playouts "
-                f"({self.random_playouts})"
+                f"test_size ({self.test_size}) + predictor_batch ({self.predictor_batch}) must be "
+                f"<= random_playouts ({self.random_playouts})"
             )
         for name, allowed in (("spread_objective", ("min", "softmin", "nn")),
                               ("nll_form", ("standard", "original")),
@@ -296,6 +298,7 @@ HEXAPOD_PRESETS = {
         predictor_epochs_first=30,
         predictor_epochs=5,
         predictor_batch=20,
+        test_size=60,
         proposer_steps=300,
         proposer_lr=1e-3,
         walk_targets=4,
@@ -316,6 +319,7 @@ HEXAPOD_PRESETS["tiny"] = dataclasses.replace(
     predictor_epochs_first=3,
     predictor_epochs=2,
     predictor_batch=10,
+    test_size=8,
     proposer_steps=100,
     walk_targets=2,
 )

@@ -10,9 +10,12 @@ from mjx_affordance import checkpoint, data, metrics, pipeline, viz
 
 
 def evaluate_run(out: pathlib.Path) -> dict:
-    """Evaluates the latest checkpoint of a reacher run; writes ``metrics.json`` and PNGs."""
+    """Evaluates the latest checkpoint of a run (either robot): ``metrics.json`` and figures."""
     out = pathlib.Path(out)
-    config, model, state = pipeline.load_reacher_run(out)
+    config, experiment, state = pipeline.load_run(out)
+    if config.robot == "hexapod":
+        return _evaluate_hexapod(out, config, experiment, state)
+    model = experiment.model
     sim = data.make_reacher_simulator(config)
     start = time.perf_counter()
     values, arrays = metrics.evaluate_reacher(config, model, state["params"], sim)
@@ -20,16 +23,9 @@ def evaluate_run(out: pathlib.Path) -> dict:
     history = checkpoint.read_history(out)
     values["predictor_test_mse"] = history[-1]["predictor_test_mse"]
     values["final_proposer_spread"] = history[-1]["proposer_spread"][-1]
-    values["stages_completed"] = len(history)
-    for stage in ("collect_s", "predictor_s", "proposer_s"):
-        values[f"wall_clock_{stage}"] = float(sum(h[stage] for h in history))
-    values["wall_clock_compile_s"] = float(
-        sum(sum(h["compile_s"].values()) for h in history if h["compile_s"])
-    )
-    values["wall_clock_evaluate_s"] = eval_s - sum(sim.compile_seconds.values())
-    values["wall_clock_evaluate_compile_s"] = sum(sim.compile_seconds.values())
+    _add_wall_clock(values, history, ("collect_s", "predictor_s", "proposer_s"), eval_s, sim)
     values["evaluation_sim"] = type(sim).__name__  # which physics backend measured the outcomes
-    checkpoint.write_atomic(out / "metrics.json", json.dumps(values, indent=2, sort_keys=True))
+    _write_metrics(out, values)
     side = config.grid_side
     viz.plot_outcome_grid(
         arrays["aware_tips"][0], side, out / "outcome_grid_free.png",
@@ -44,6 +40,57 @@ def evaluate_run(out: pathlib.Path) -> dict:
     curves = {"proposer spread": [], "predictor train MSE": []}
     for h in history:
         curves["proposer spread"] += h["proposer_spread"]
+        curves["predictor train MSE"] += h["predictor_train_mse"]
+    viz.plot_curves(curves, out / "training_curves.png", xlabel="proposer chunks / epochs")
+    return values
+
+
+def _add_wall_clock(values: dict, history: list[dict], stages, eval_s: float, sim) -> None:
+    """Stage counts and per-stage wall-clock seconds, summed over the run's history."""
+    values["stages_completed"] = len(history)
+    for stage in stages:
+        values[f"wall_clock_{stage}"] = float(sum(h[stage] for h in history))
+    values["wall_clock_compile_s"] = float(
+        sum(sum(h["compile_s"].values()) for h in history if h["compile_s"])
+    )
+    values["wall_clock_evaluate_s"] = eval_s - sum(sim.compile_seconds.values())
+    values["wall_clock_evaluate_compile_s"] = sum(sim.compile_seconds.values())
+
+
+def _write_metrics(out: pathlib.Path, values: dict) -> None:
+    checkpoint.write_atomic(out / "metrics.json", json.dumps(values, indent=2, sort_keys=True))
+
+
+def _evaluate_hexapod(out: pathlib.Path, config, experiment, state) -> dict:
+    from mjx_affordance import hexapod_sim
+
+    model = experiment.model
+    sim = hexapod_sim.HexapodSimulator(config, model.nets.proposer.apply, model.grid)
+    start = time.perf_counter()
+    values, arrays = metrics.evaluate_hexapod(config, model, state["params"], sim)
+    eval_s = time.perf_counter() - start
+    history = checkpoint.read_history(out)
+    last = history[-1]
+    for name in ("predictor_test_mse", "agreement", "regulariser_on"):
+        values[name] = last.get(name)
+    values["final_predicted_min_spacing"] = last["proposer_min_spacing"][-1]
+    values["cycles"] = len(history)
+    values["agreed"] = bool(last["agreement"] <= config.agreement_tolerance)
+    stages = ("collect_s", "predictor_s", "proposer_s", "agreement_s")
+    _add_wall_clock(values, history, stages, eval_s, sim)
+    _write_metrics(out, values)
+    side = config.grid_side
+    viz.plot_hexapod_grid(
+        arrays["actual"], arrays["predicted"], side, arrays["trajectory"], out / "outcome_grid.png",
+        title=f"{side} x {side} gaits, {config.horizon} time points",
+    )  # fmt: skip
+    viz.plot_walks(
+        arrays["walk_path"], arrays["targets"], arrays["actual"], side, out / "walks.png"
+    )
+    viz.hexapod_gaits_video(arrays["qpos"], out / "gaits")
+    curves = {"predicted min spacing": [], "predictor train MSE": []}
+    for h in history:
+        curves["predicted min spacing"] += h["proposer_min_spacing"]
         curves["predictor train MSE"] += h["predictor_train_mse"]
     viz.plot_curves(curves, out / "training_curves.png", xlabel="proposer chunks / epochs")
     return values

@@ -321,22 +321,43 @@ def train_reacher(
     )  # fmt: skip
 
 
-def load_reacher_run(
-    out: pathlib.Path,
-) -> tuple[configs.ReacherConfig, training.ReacherModel, dict]:
-    """The config, model and latest checkpointed state of a run directory."""
+def make_experiment(config) -> Experiment:
+    """The experiment of a config of either robot."""
+    if config.robot == "hexapod":
+        from mjx_affordance import hexapod_pipeline
+
+        return hexapod_pipeline.HexapodExperiment(config)
+    return ReacherExperiment(config)
+
+
+def train(config, out: pathlib.Path, **kwargs) -> dict:
+    """Runs (or resumes) Algorithm 1 for a config of either robot (keywords as :func:`run`)."""
+    return run(make_experiment(config), out, **kwargs)
+
+
+def load_run(out: pathlib.Path) -> tuple[object, Experiment, dict]:
+    """The config, experiment and latest checkpointed state of a run directory (either robot)."""
     out = pathlib.Path(out)
     config_path = out / checkpoint.CONFIG_NAME
     if not config_path.exists():
         raise FileNotFoundError(f"{out} holds no run (no {checkpoint.CONFIG_NAME})")
-    config = configs.reacher_config_from_json(config_path.read_text())
-    model = training.make_reacher_model(config)
-    opt = training.make_optimizers(config)
-    like = initial_state(config, model, opt)
+    config = configs.config_from_json(config_path.read_text())
+    experiment = make_experiment(config)
     mngr = checkpoint.manager(out, config.checkpoint_keep)
     step = mngr.latest_step()
     if step is None:
+        mngr.close()
         raise FileNotFoundError(f"{out} has no complete checkpoint yet")
-    state = checkpoint.restore(mngr, step, like)
+    state = checkpoint.restore(mngr, step, experiment.initial_state())
     mngr.close()
-    return config, model, state
+    return config, experiment, state
+
+
+def load_reacher_run(
+    out: pathlib.Path,
+) -> tuple[configs.ReacherConfig, training.ReacherModel, dict]:
+    """The config, model and latest checkpointed state of a reacher run directory."""
+    config, experiment, state = load_run(out)
+    if config.robot != "reacher":
+        raise ValueError(f"{out} holds a {config.robot} run, not a reacher run")
+    return config, experiment.model, state
