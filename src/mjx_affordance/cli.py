@@ -7,6 +7,7 @@ Examples::
 
     mjx-affordance train reacher --preset quick --out runs/quick
     mjx-affordance train reacher --preset quick --out runs/quick --resume
+    mjx-affordance train hexapod --preset quick --out runs/hexapod-quick
     mjx-affordance train reacher --preset paper --out runs/paper --set proposer_lr=3e-5
     mjx-affordance evaluate runs/quick
     mjx-affordance demo --out runs/demo
@@ -42,7 +43,7 @@ class Demo:
 class Train:
     """Run Algorithm 1 (collect, predictor, proposer, repeat) and write checkpoints to --out."""
 
-    robot: Annotated[Literal["reacher"], tyro.conf.Positional]
+    robot: Annotated[Literal["reacher", "hexapod"], tyro.conf.Positional]
     preset: Literal["tiny", "quick", "paper"] = "quick"
     out: pathlib.Path = pathlib.Path("runs/quick")
     seed: int | None = None
@@ -68,12 +69,13 @@ class Evaluate:
     """Turn JAX's persistent compilation cache off."""
 
 
-def _parse_overrides(items: tuple[str, ...]) -> dict:
+def _parse_overrides(items: tuple[str, ...], robot: str = "reacher") -> dict:
     import dataclasses as dc
 
     from mjx_affordance import configs
 
-    types = {f.name: f.type for f in dc.fields(configs.ReacherConfig)}
+    config_class = configs.CONFIGS[robot]
+    types = {f.name: f.type for f in dc.fields(config_class)}
     out = {}
     for item in items:
         name, sep, text = item.partition("=")
@@ -81,29 +83,35 @@ def _parse_overrides(items: tuple[str, ...]) -> dict:
             raise ValueError(
                 f"bad --set {item!r}: expected FIELD=VALUE with FIELD in {sorted(types)}"
             )
-        current = getattr(configs.ReacherConfig(), name)
-        if isinstance(current, bool):
-            out[name] = text.lower() in ("1", "true", "yes")
-        elif isinstance(current, int):
-            out[name] = int(text)
-        elif isinstance(current, float):
-            out[name] = float(text)
-        else:
-            out[name] = text
+        current = getattr(config_class(), name)
+        booleans = {"1": True, "true": True, "yes": True, "0": False, "false": False, "no": False}
+        try:
+            if isinstance(current, bool):
+                out[name] = booleans[text.lower()]
+            elif isinstance(current, int):
+                out[name] = int(text)
+            elif isinstance(current, float):
+                out[name] = float(text)
+            else:
+                out[name] = text
+        except (KeyError, ValueError):
+            kind = type(current).__name__
+            raise ValueError(f"bad --set {item!r}: {name} takes a {kind}, got {text!r}") from None
     return out
 
 
 def _train(args: Train) -> None:
     from mjx_affordance import configs
 
-    overrides = _parse_overrides(args.set)
+    overrides = _parse_overrides(args.set, args.robot)
     if args.seed is not None:
         overrides["seed"] = args.seed
-    config = configs.reacher_config(args.preset, **overrides)  # validates before any compile
+    make_config = {"reacher": configs.reacher_config, "hexapod": configs.hexapod_config}
+    config = make_config[args.robot](args.preset, **overrides)  # validates before any compile
     from mjx_affordance import pipeline
 
     start = time.perf_counter()
-    pipeline.train_reacher(config, args.out, resume=args.resume, overwrite=args.overwrite)
+    pipeline.train(config, args.out, resume=args.resume, overwrite=args.overwrite)
     print(f"trained in {time.perf_counter() - start:.1f} s; run in {args.out}")
     if args.evaluate:
         _evaluate(Evaluate(args.out))
