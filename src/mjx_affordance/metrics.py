@@ -1,4 +1,4 @@
-"""Reacher metrics on the TRUE simulator (MJX), on held-out scenes.
+"""Metrics on the TRUE simulator (MJX): the reacher on held-out scenes, the hexapod from rest.
 
 Keys of :func:`evaluate_reacher` (lengths in world units; the arm's reach is 8):
 
@@ -15,6 +15,26 @@ Keys of :func:`evaluate_reacher` (lengths in world units; the arm's reach is 8):
   the true camera image (aware) or the obstacle-free image (blind), averaged over scenes;
   ``aware_beats_blind_min_spacing`` / ``..._coverage``: fraction of scenes where aware > blind.
 - ``reach_error_median_obstacles``: reach error in obstacle scenes (aware).
+- ``reach_projection_median_free``: median distance from those targets to the actual grid's
+  surface (the bilinear point at the chosen omega): the part of the reach error that a perfect
+  interpolation would still leave, because a 2-D grid cannot pass through a 3-D reachable set.
+- ``span_reach_error_median_free`` / ``span_reach_error_rel_median_free`` /
+  ``span_reach_error_median_obstacles``: the reach error on targets inside the interface's span
+  (the actual grid's surface at random omegas): how well interpolating omega reaches what the grid
+  claims.
+
+Keys of :func:`evaluate_hexapod` (in-plane displacements from the rest state, physical units; the
+robot's radius is 2, its body's 1):
+
+- ``max_displacement``: the farthest final displacement of the grid's policies (``horizon`` time
+  points); ``random_max_displacement``: the same over as many random gaits (U(-0.25, 0.25)).
+- ``min_spacing`` / ``nn_spacing``: smallest / mean nearest-neighbour distance of the actual grid.
+- ``fold_fraction``: fraction of folded cells of the actual grid (grid.py).
+- ``pred_error_median``: median distance between predicted and actual grid displacements.
+- ``coverage_cells`` / ``random_coverage_cells``: distinct ``coverage_cell``-sized squares of the
+  plane holding a final displacement of the grid / of as many random gaits ("unique coordinates").
+- ``walk_error_median`` / ``walk_error_max``: distance to ``walk_targets`` random reachable targets
+  (the actual grid interpolated at random omegas) after walking to them with control.py.
 """
 
 import jax
@@ -22,7 +42,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjx_affordance import configs, data, grid, losses, training
-from mjx_affordance.envs import reacher
+from mjx_affordance.envs import hexapod, reacher
 from mjx_affordance.envs import reacher_constants as RC
 
 _EVAL_STREAM = 999_999  # fold_in index of the held-out scenes (training uses 0..cycles+1)
@@ -71,10 +91,22 @@ def evaluate_reacher(
     blind = stats(blind_tips, ref_tips, side, config.coverage_radius)
     predicted_tips = predicted(images)[..., training.TIP]
 
-    # Reach: random reachable targets, omega from the inverse map of the actual grid.
+    # Reach: omega from the inverse map of the actual grid, executed. Two target sets per scene:
+    # tips of random actions (the arm's reachable set, 3-D) and points of the actual grid's own
+    # surface at random omegas (the interface's span, 2-D).
     n_targets = config.eval_reach_targets
-    target_idx = jax.random.randint(target_key, (n_scenes + 1, n_targets), 0, n_ref)
-    targets = jnp.take_along_axis(ref_tips, target_idx[..., None], axis=1)
+    arm_key, span_key = jax.random.split(target_key)
+    target_idx = jax.random.randint(arm_key, (n_scenes + 1, n_targets), 0, n_ref)
+    arm_targets = jnp.take_along_axis(ref_tips, target_idx[..., None], axis=1)
+    span_omegas = jax.random.uniform(span_key, (n_scenes + 1, n_targets, 2), minval=-1, maxval=1)
+    interpolate = jax.vmap(  # over scenes, then targets
+        jax.vmap(
+            lambda o, w: grid.bilinear_outcome(o, w, side, symmetric=config.symmetric_grid),
+            (None, 0),
+        )
+    )
+    span_targets = jax.jit(interpolate)(aware_tips, span_omegas)
+    targets = jnp.concatenate([arm_targets, span_targets], axis=1)
     omega = jax.jit(
         jax.vmap(
             jax.vmap(
@@ -83,6 +115,9 @@ def evaluate_reacher(
             )
         )
     )(targets, aware_tips)
+    projection = np.asarray(
+        jnp.linalg.norm(jax.jit(interpolate)(aware_tips, omega) - targets, axis=-1)
+    )
 
     def reach_actions(image, omegas):
         feats = training.features(model, params["predictor"], image)
@@ -91,9 +126,11 @@ def evaluate_reacher(
         )
 
     reach = jax.jit(jax.vmap(reach_actions))(images, omega)
-    repeated = jax.tree.map(lambda x: jnp.repeat(x, n_targets, axis=0), scenes)
-    reached = sim.outcomes(repeated, reach.reshape(-1, 8)).reshape(n_scenes + 1, n_targets, -1)
-    reach_error = np.asarray(jnp.linalg.norm(reached[..., training.TIP] - targets, axis=-1))
+    per_scene = targets.shape[1]
+    repeated = jax.tree.map(lambda x: jnp.repeat(x, per_scene, axis=0), scenes)
+    reached = sim.outcomes(repeated, reach.reshape(-1, 8)).reshape(n_scenes + 1, per_scene, -1)
+    errors = np.asarray(jnp.linalg.norm(reached[..., training.TIP] - targets, axis=-1))
+    reach_error, span_error = errors[:, :n_targets], errors[:, n_targets:]
 
     aware, blind = jax.device_get(aware), jax.device_get(blind)
     metrics = {f"free_{k}": float(v[0]) for k, v in aware.items()}
@@ -103,6 +140,12 @@ def evaluate_reacher(
     metrics["reach_error_median_free"] = float(np.median(reach_error[0]))
     metrics["reach_error_rel_median_free"] = metrics["reach_error_median_free"] / RC.ARM_REACH
     metrics["reach_error_median_obstacles"] = float(np.median(reach_error[1:]))
+    metrics["reach_projection_median_free"] = float(np.median(projection[0, :n_targets]))
+    metrics["span_reach_error_median_free"] = float(np.median(span_error[0]))
+    metrics["span_reach_error_rel_median_free"] = (
+        metrics["span_reach_error_median_free"] / RC.ARM_REACH
+    )
+    metrics["span_reach_error_median_obstacles"] = float(np.median(span_error[1:]))
     for name in aware:
         metrics[f"aware_{name}"] = float(aware[name][1:].mean())
         metrics[f"blind_{name}"] = float(blind[name][1:].mean())
@@ -116,5 +159,72 @@ def evaluate_reacher(
         "blind_tips": np.asarray(blind_tips),
         "predicted_tips": np.asarray(predicted_tips),
         "reference_tips": np.asarray(ref_tips),
+    }
+    return metrics, arrays
+
+
+def _spacing(points: np.ndarray) -> dict:
+    return {
+        "min_spacing": float(np.sqrt(losses.min_pairwise_distance(jnp.asarray(points)))),
+        "nn_spacing": float(losses.mean_nearest_neighbour_distance(jnp.asarray(points))),
+    }
+
+
+def unique_cells(points: np.ndarray, cell: float) -> int:
+    """How many distinct ``cell`` x ``cell`` squares of the plane hold one of ``points`` [N, 2]."""
+    return len({tuple(c) for c in np.floor(np.asarray(points) / cell).astype(np.int64)})
+
+
+def evaluate_hexapod(
+    config: configs.HexapodConfig,
+    model,
+    params: dict,
+    sim,
+) -> tuple[dict, dict]:
+    """All hexapod metrics (module docstring) and the arrays the figures need.
+
+    ``model`` is a hexapod_training.HexapodModel, ``sim`` a hexapod_sim.HexapodSimulator.
+    """
+    from mjx_affordance import control, hexapod_training
+
+    key = jax.random.fold_in(jax.random.key(config.seed), _EVAL_STREAM)
+    random_key, target_key = jax.random.split(key)
+    side, horizon = config.grid_side, config.horizon
+    outcome = sim.grid_outcomes(params["proposer"], horizon)
+    actual = np.asarray(outcome["displacement"])
+    rest = jnp.asarray(sim.start_state)
+    start = hexapod.relative_sensors(rest, rest)
+    _, means, _ = jax.jit(hexapod_training.imagine_grid, static_argnums=(0, 3))(
+        model, params, start, horizon
+    )
+    predicted = np.asarray(hexapod_training.displacement(means[:, -1], start))
+    _, _, random_states = sim.random_playouts(random_key)
+    random_reached = np.asarray(
+        hexapod_training.displacement(random_states[: side * side, horizon - 1], start)
+    )
+    targets = control.random_grid_targets(
+        target_key, jnp.asarray(actual), config.walk_targets, config
+    )
+    walk = control.walk_to_targets(config, model, params, sim, targets)
+    metrics = {
+        "max_displacement": float(np.max(np.linalg.norm(actual, axis=-1))),
+        "random_max_displacement": float(np.max(np.linalg.norm(random_reached, axis=-1))),
+        **_spacing(actual),
+        "fold_fraction": float(grid.fold_fraction(jnp.asarray(actual), side)),
+        "pred_error_median": float(np.median(np.linalg.norm(predicted - actual, axis=-1))),
+        "coverage_cells": unique_cells(actual, config.coverage_cell),
+        "random_coverage_cells": unique_cells(random_reached, config.coverage_cell),
+        "walk_error_median": float(np.median(walk["error"])),
+        "walk_error_max": float(np.max(walk["error"])),
+        "walk_targets": int(config.walk_targets),
+    }
+    arrays = {
+        "actual": actual,
+        "predicted": predicted,
+        "trajectory": np.asarray(outcome["trajectory"]),
+        "qpos": np.asarray(outcome["qpos"]),
+        "targets": np.asarray(targets),
+        "walk_path": walk["path"],
+        "random_reached": random_reached,
     }
     return metrics, arrays
