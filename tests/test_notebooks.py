@@ -11,7 +11,7 @@ from nbclient import NotebookClient
 NOTEBOOKS = pathlib.Path(__file__).resolve().parents[1] / "notebooks"
 
 
-@pytest.mark.parametrize("name", ["01_reacher.ipynb"])
+@pytest.mark.parametrize("name", ["01_reacher.ipynb", "02_hexapod.ipynb"])
 def test_notebook_executes(name, tmp_path, monkeypatch):
     monkeypatch.setenv("MJX_AFFORDANCE_NOTEBOOK_PRESET", "tiny")
     monkeypatch.setenv("MJX_AFFORDANCE_NOTEBOOK_OUT", str(tmp_path / "run"))

@@ -218,11 +218,13 @@ class HexapodConfig:
     proposer_steps: int = 1000
     proposer_lr: float = 1e-4
     spread_objective: SpreadObjective = "min"
-    softmin_temperature: float = 0.1
+    softmin_temperature: float = 1.0  # squared physical units
     smoothness_weight: float = 0.0  # over the final displacements (original: commented out)
     # Uncertainty regulariser +alpha * log-uncertainty of the final step, switched on once the
     # predicted grid's minimum spacing first exceeds regulariser_on_spacing (physical units).
-    sigma_alpha: float = 0.01
+    # The original's alpha = 0.01 weighed it against squared distances in 0.1-scaled units; the
+    # spread here is in squared physical units (100x larger), so the same balance is alpha = 1.
+    sigma_alpha: float = 1.0
     sigma_form: SigmaForm = "original"
     regulariser_on_spacing: float = 1.0
     grad_clip: float = 1.0

@@ -87,7 +87,7 @@ def _evaluate_hexapod(out: pathlib.Path, config, experiment, state) -> dict:
     viz.plot_walks(
         arrays["walk_path"], arrays["targets"], arrays["actual"], side, out / "walks.png"
     )
-    viz.hexapod_gaits_video(arrays["qpos"], out / "gaits")
+    viz.hexapod_gaits_video(arrays["qpos"], out / "gaits.gif")
     curves = {"predicted min spacing": [], "predictor train MSE": []}
     for h in history:
         curves["predicted min spacing"] += h["proposer_min_spacing"]

@@ -194,9 +194,8 @@ def evaluate_hexapod(
     actual = np.asarray(outcome["displacement"])
     rest = jnp.asarray(sim.start_state)
     start = hexapod.relative_sensors(rest, rest)
-    _, means, _ = jax.jit(hexapod_training.imagine_grid, static_argnums=(0, 3))(
-        model, params, start, horizon
-    )
+    imagine = jax.jit(lambda p, s: hexapod_training.imagine_grid(model, p, s, horizon))
+    _, means, _ = imagine(params, start)
     predicted = np.asarray(hexapod_training.displacement(means[:, -1], start))
     _, _, random_states = sim.random_playouts(random_key)
     random_reached = np.asarray(

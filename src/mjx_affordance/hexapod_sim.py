@@ -1,0 +1,334 @@
+"""Batched MJX simulation of the hexapod: playouts for the dataset, grid outcomes, stepping.
+
+:class:`HexapodSimulator` holds the MJX model, the settled rest state (computed once) and the
+batched programs every hexapod stage uses: open-loop random playouts and closed-loop proposer
+playouts for the dataset (``batch`` worlds), the grid policies' outcomes for evaluation (G worlds)
+and one time point for a closed-loop controller (W worlds, any W).
+
+Compile time dominates CPU runs (each physics program takes 10-30 s to compile on a 2-core CPU,
+whatever its length), so everything runs on ONE physics program per world count W: one time point
+(200 substeps, ``jax.vmap`` over worlds of ``hexapod.simulate_action``'s ``lax.scan``), recording
+qpos at every substep. Playouts loop over their time points in Python and compute the closed-loop
+actions between the calls in a small second program (the proposer on the true state plus noise).
+A Python loop costs ~1 ms per time point against 200 MJX steps, and random playouts, proposer
+playouts, the grid outcomes and the controller's ``step`` then share one compile per W instead of
+one per (kind, length) pair. Programs are compiled ahead of time on first use
+(``jax.jit(fn).lower(...).compile()``) and their compile times kept in ``compile_seconds``.
+
+States given out by the playouts are relative to the playout's start
+(``hexapod.relative_sensors``): the networks are translation invariant in the plane. Every playout
+starts from the same rest state, so every start has xy = 0.
+
+Shapes: B = ``batch`` worlds, L = ``config.playout_length`` time points, G grid points, T time
+points of a grid policy, W worlds of :meth:`HexapodSimulator.step`; actions [.., 36], states
+[.., 24].
+"""
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from mujoco import mjx
+
+from mjx_affordance import configs
+from mjx_affordance.envs import hexapod
+from mjx_affordance.envs import hexapod_constants as C
+
+Params = Any  # the proposer's parameter pytree
+ProposerApply = Callable[[Params, jax.Array, jax.Array], jax.Array]  # (params, [24], [2]) -> [36]
+
+# jaxlib 0.10's CPU LAPACK kernels (jaxlib/cpu/lapack_kernels.cc: GetLapackBatchChunkSize,
+# ParallelBatchMap) split a batched factorisation into pieces on XLA's intra-op thread pool once
+# batch * n^3 / 3 >= 2e5 flops, and block the calling pool thread until the pieces are done. Each
+# MJX step of the hexapod has two independent batched Cholesky factorisations (the mass matrix and
+# implicitfast's M - dt D), which XLA's thunk executor may start at the same time: on a 2-thread
+# pool both threads then wait for pieces that no free thread is left to run. Measured on a 2-core
+# CPU with batch 100: hung in every run (gdb: both tf_XLAEigen threads in lapack_spotrf_ffi ->
+# ParallelBatchMap -> BlockingCounter::Wait). Below the threshold the kernel runs the whole batch
+# on the calling thread, so on the CPU the physics program steps groups of at most
+# _serial_lapack_worlds(nv) worlds (43 for nv = 24) one after another (lax.map over vmapped
+# groups); the other programs' kernels keep both threads.
+_LAPACK_PARALLEL_FLOPS = 200_000
+
+
+def _serial_lapack_worlds(nv: int) -> int:
+    """Most worlds whose batched nv x nv Cholesky jaxlib's CPU kernel runs on one thread."""
+    return max(1, (_LAPACK_PARALLEL_FLOPS - 1) // max(1, nv**3 // 3))
+
+
+def _grouped_vmap(fn, group: int | None):
+    """``jax.vmap(fn)`` over W worlds, or over groups of ``group`` worlds one after another.
+
+    The groups are padded with copies of world 0 (at most ceil(W / group) - 1 extra worlds) and
+    the padding is cut from the results.
+    """
+    batched = jax.vmap(fn)
+
+    def run(*args):
+        worlds = jax.tree.leaves(args)[0].shape[0]
+        if group is None or worlds <= group:
+            return batched(*args)
+        n_groups = -(-worlds // group)
+        size = -(-worlds // n_groups)  # even groups: less padding than groups of `group`
+        pad = n_groups * size - worlds
+
+        def split(x):
+            x = jnp.concatenate([x, jnp.repeat(x[:1], pad, axis=0)]) if pad else x
+            return x.reshape(n_groups, size, *x.shape[1:])
+
+        out = jax.lax.map(lambda a: batched(*a), jax.tree.map(split, args))
+        return jax.tree.map(lambda x: x.reshape(n_groups * size, *x.shape[2:])[:worlds], out)
+
+    return run
+
+
+def _record_qpos(data: mjx.Data) -> jax.Array:
+    return data.qpos
+
+
+def _time_point(model: mjx.Model, data: mjx.Data, action: jax.Array):
+    """ONE world, one time point: the new data, its absolute sensors [24] and qpos [200, nq]."""
+    data, qpos = hexapod.simulate_action(model, data, action, record=_record_qpos)
+    return data, hexapod.sensors(data), qpos
+
+
+def _policy(proposer_apply, params, state, start_state, omega, noise):
+    """ONE world's closed-loop action [36]: the proposer on ``state`` [24] (absolute) taken
+    relative to ``start_state`` [24], at ``omega`` [2], plus ``noise`` [36]."""
+    return proposer_apply(params, hexapod.relative_sensors(state, start_state), omega) + noise
+
+
+def stratified_indices(key: jax.Array, n: int, num_points: int) -> jax.Array:
+    """``n`` indices into ``num_points`` points, [n] int32, each one uniform over all of them.
+
+    Independent random permutations of range(num_points), concatenated, cut to n and shuffled:
+    each point is drawn floor(n / num_points) or ceil(n / num_points) times, so every point is
+    drawn when n >= num_points. (The original's playout i took plan ``i % 49``: always the same
+    points, and only the first n of them when n < 49.)
+    """
+    rounds = -(-n // num_points)
+    keys = jax.random.split(key, rounds + 1)
+    indices = jnp.concatenate([jax.random.permutation(k, num_points) for k in keys[:rounds]])
+    return jax.random.permutation(keys[rounds], indices[:n]).astype(jnp.int32)
+
+
+class HexapodSimulator:
+    """The hexapod's batched MJX programs, compiled ahead of time on first use, once per shape.
+
+    Attributes:
+      config: the experiment's config (playout_length, random_action_scale, proposer_noise).
+      model: the MJX model (``hexapod.make_model()``).
+      grid: [G, 2] the control points omega.
+      batch: B, worlds per playout call.
+      start_data: the settled rest state (one world), computed once.
+      start_state: [24] its sensors, absolute.
+      world_group: on the CPU, the most worlds the physics program steps at once (groups run
+        one after another; see _LAPACK_PARALLEL_FLOPS); None elsewhere (all at once).
+      compile_seconds: {program name: seconds}; ``settle`` is the jit of ``hexapod.settled_data``
+        including its one run, ``physics_W{W}`` the time-point program for W worlds,
+        ``policy_W{W}`` the closed-loop action program.
+    """
+
+    def __init__(
+        self,
+        config: configs.HexapodConfig,
+        proposer_apply: ProposerApply,
+        grid: jax.Array,
+        batch: int | None = None,
+    ):
+        """
+        Args:
+          config: a validated HexapodConfig.
+          proposer_apply: ``apply(params, state [24], omega [2]) -> action [36]`` for ONE example
+            (``networks.make_hexapod_networks(...).proposer.apply``).
+          grid: [G, 2] control points.
+          batch: worlds per playout call; default ``config.collect_batch``.
+
+        Raises:
+          ValueError: grid is not [G, 2] or batch < 1.
+        """
+        grid = jnp.asarray(grid, jnp.float32)
+        if grid.ndim != 2 or grid.shape[1] != 2 or grid.shape[0] < 1:
+            raise ValueError(f"grid must have shape (G, 2), got {grid.shape}")
+        self.config = config
+        self.proposer_apply = proposer_apply
+        self.grid = grid
+        self.batch = config.collect_batch if batch is None else batch
+        if self.batch < 1:
+            raise ValueError(f"batch must be >= 1, got {self.batch}")
+        self.model = hexapod.make_model()
+        # On the CPU, worlds are stepped in groups that avoid jaxlib's deadlocking parallel
+        # LAPACK path (see _LAPACK_PARALLEL_FLOPS); accelerators batch all worlds at once.
+        self.world_group = (
+            _serial_lapack_worlds(self.model.nv) if jax.default_backend() == "cpu" else None
+        )
+        self.compile_seconds: dict[str, float] = {}
+        self._compiled: dict[str, Any] = {}
+        start = time.perf_counter()
+        # The same program as tests/test_hexapod.py's: one persistent-cache entry for both.
+        self.start_data = jax.block_until_ready(jax.jit(hexapod.settled_data)(self.model))
+        self.compile_seconds["settle"] = time.perf_counter() - start
+        self.start_state = hexapod.sensors(self.start_data)
+
+    @property
+    def num_grid_points(self) -> int:
+        return self.grid.shape[0]
+
+    def _program(self, name: str, fn, *args):
+        """The compiled ``jax.jit(fn)`` for ``args``' shapes, cached under ``name``."""
+        if name not in self._compiled:
+            start = time.perf_counter()
+            self._compiled[name] = jax.jit(fn).lower(*args).compile()
+            self.compile_seconds[name] = time.perf_counter() - start
+        return self._compiled[name]
+
+    def _physics(self, data_batch: mjx.Data, actions: jax.Array):
+        """One time point of W worlds: (data, absolute sensors [W, 24], qpos [W, 200, nq])."""
+        model = self.model
+        run = _grouped_vmap(lambda d, a: _time_point(model, d, a), self.world_group)
+        program = self._program(f"physics_W{actions.shape[0]}", run, data_batch, actions)
+        return program(data_batch, actions)
+
+    def _actions(self, params, states, omegas, noise) -> jax.Array:
+        """Closed-loop actions [W, 36] from absolute states [W, 24], omegas [W, 2], noise."""
+        apply = self.proposer_apply
+
+        def run(params, states, start_state, omegas, noise):
+            policy = lambda s, o, e: _policy(apply, params, s, start_state, o, e)
+            return jax.vmap(policy)(states, omegas, noise)
+
+        args = (params, states, self.start_state, omegas, noise)
+        return self._program(f"policy_W{states.shape[0]}", run, *args)(*args)
+
+    def _relative(self, states: jax.Array) -> jax.Array:
+        return hexapod.relative_sensors(states, self.start_state)
+
+    def _starts(self, n: int) -> jax.Array:
+        return jnp.broadcast_to(self._relative(self.start_state), (n, C.SENSOR_SIZE))
+
+    def start_batch(self, n: int) -> mjx.Data:
+        """``n`` copies of the rest state (leaves [n, ...]) for :meth:`step`."""
+        return jax.tree.map(lambda x: jnp.broadcast_to(x, (n, *x.shape)), self.start_data)
+
+    def step(self, data_batch: mjx.Data, actions: jax.Array) -> tuple[mjx.Data, jax.Array]:
+        """One time point (2 gait cycles) of W worlds; compiled once per W, on first use.
+
+        For a closed-loop controller: plan from the true state, execute one time point, repeat.
+
+        Args:
+          data_batch: W worlds' data (leaves [W, ...]), e.g. from :meth:`start_batch`.
+          actions: [W, 36] clock coefficients.
+
+        Returns:
+          The data after the time point and its sensors [W, 24], ABSOLUTE (make them relative
+          with ``hexapod.relative_sensors`` to the state a plan starts from).
+        """
+        data_batch, states, _ = self._physics(data_batch, actions)
+        return data_batch, states
+
+    def random_playouts(self, key: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+        """B open-loop playouts of uniform random actions from the rest state.
+
+        Every coefficient of every time point is drawn from U(-s, s), s = random_action_scale
+        (original getData).
+
+        Returns:
+          starts [B, 24] (the rest state relative to itself: xy = 0), actions [B, L, 36], states
+          [B, L, 24] after each time point, relative to the start.
+        """
+        scale = self.config.random_action_scale
+        shape = (self.batch, self.config.playout_length, C.ACTION_SIZE)
+        actions = jax.random.uniform(key, shape, minval=-scale, maxval=scale)
+        data_batch, states = self.start_batch(self.batch), []
+        for t in range(shape[1]):
+            data_batch, states_t, _ = self._physics(data_batch, actions[:, t])
+            states.append(self._relative(states_t))
+        return self._starts(self.batch), actions, jnp.stack(states, axis=1)
+
+    def grid_assignment(self, key: jax.Array) -> jax.Array:
+        """The grid point index of each world in ``proposer_playouts(params, key)``, [B] int32.
+
+        Stratified (:func:`stratified_indices`): every world's grid point is uniform over all G,
+        and each grid point is used floor(B / G) or ceil(B / G) times (all of them if B >= G).
+        """
+        return stratified_indices(jax.random.split(key)[0], self.batch, self.num_grid_points)
+
+    def proposer_playouts(
+        self, proposer_params: Params, key: jax.Array, noise: float | None = None
+    ) -> tuple[jax.Array, jax.Array, jax.Array]:
+        """B closed-loop proposer playouts from the rest state, with exploration noise.
+
+        Each world runs the proposer at its grid point (``grid_assignment(key)``) for L time
+        points, closed loop on the TRUE state: action_t = proposer(params, state_t relative to
+        the start, omega) + U(-n, n) per coefficient. (The original simulated 49 open-loop
+        imagined plans with ~0 noise, playout i taking plan i % 49.)
+
+        Args:
+          proposer_params: the proposer's parameters.
+          key: PRNG key (grid points and noise).
+          noise: n; default ``config.proposer_noise`` (an argument of the compiled program).
+
+        Returns:
+          starts [B, 24] (xy = 0), the executed actions (noise included) [B, L, 36], states
+          [B, L, 24] after each time point, relative to the start.
+        """
+        n = self.config.proposer_noise if noise is None else noise
+        omegas = self.grid[self.grid_assignment(key)]
+        shape = (self.batch, self.config.playout_length, C.ACTION_SIZE)
+        noises = n * jax.random.uniform(jax.random.split(key)[1], shape, minval=-1.0, maxval=1.0)
+        actions, states, _ = self._closed_loop(proposer_params, omegas, noises)
+        return self._starts(self.batch), actions, states
+
+    def _closed_loop(self, params, omegas, noises):
+        """Closed-loop playouts of W worlds from rest: actions [W, T, 36], relative states
+        [W, T, 24] and qpos [W, T * 200, nq]."""
+        data_batch = self.start_batch(omegas.shape[0])
+        states_t = jnp.broadcast_to(self.start_state, (omegas.shape[0], C.SENSOR_SIZE))
+        actions, states, qpos = [], [], []
+        for t in range(noises.shape[1]):
+            actions.append(self._actions(params, states_t, omegas, noises[:, t]))
+            data_batch, states_t, qpos_t = self._physics(data_batch, actions[-1])
+            states.append(self._relative(states_t))
+            qpos.append(qpos_t)
+        return jnp.stack(actions, 1), jnp.stack(states, 1), jnp.concatenate(qpos, 1)
+
+    def grid_outcomes(
+        self, proposer_params: Params, horizon: int, trajectory_every: int = 10
+    ) -> dict[str, jax.Array]:
+        """The G grid policies, closed loop on the true state from rest, without noise.
+
+        Args:
+          proposer_params: the proposer's parameters.
+          horizon: T, time points per policy.
+          trajectory_every: substeps between trajectory samples; must divide N_SUBSTEPS (200).
+
+        Returns:
+          'displacement' [G, 2] final in-plane displacement (physical units, as
+          ``hexapod.displacement``); 'states' [G, T, 24] relative to the start; 'actions'
+          [G, T, 36]; 'trajectory' [G, T * 200 / trajectory_every, 2] body xy relative to the
+          start, after substeps trajectory_every, 2 trajectory_every, ... (so the last sample is
+          the final displacement); 'qpos' [G, T * 200 / trajectory_every, nq] at the same
+          substeps, absolute, for a video.
+
+        Raises:
+          ValueError: horizon < 1, or trajectory_every does not divide N_SUBSTEPS.
+        """
+        if horizon < 1:
+            raise ValueError(f"horizon must be >= 1, got {horizon}")
+        if trajectory_every < 1 or C.N_SUBSTEPS % trajectory_every:
+            raise ValueError(
+                f"trajectory_every must be >= 1 and divide {C.N_SUBSTEPS}, got {trajectory_every}"
+            )
+        noises = jnp.zeros((self.num_grid_points, horizon, C.ACTION_SIZE), jnp.float32)
+        actions, states, qpos = self._closed_loop(proposer_params, self.grid, noises)
+        qpos = qpos[:, trajectory_every - 1 :: trajectory_every]
+        trajectory = qpos[..., :2] - hexapod.body_xy(self.start_data)
+        return {
+            "displacement": trajectory[:, -1],
+            "states": states,
+            "actions": actions,
+            "trajectory": trajectory,
+            "qpos": qpos,
+        }

@@ -1,0 +1,117 @@
+"""Hexapod Algorithm 1 end to end (tiny): cycles, agreement stop, resume, evaluation, walking."""
+
+import json
+
+import jax
+import numpy as np
+import pytest
+
+from mjx_affordance import cli, configs, evaluation, hexapod_pipeline, pipeline
+
+
+def tiny_config(**overrides) -> configs.HexapodConfig:
+    # Two cycles so that the proposer-data collection and the later-cycle schedule run too.
+    return configs.hexapod_config("tiny", **{"max_cycles": 2, **overrides})
+
+
+@pytest.fixture(scope="module")
+def full_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("hexapod")
+    state = pipeline.train(tiny_config(agreement_tolerance=1e-9), out, show_progress=False)
+    return out, state
+
+
+def test_tiny_cycles_run_end_to_end(full_run):
+    out, state = full_run
+    config = tiny_config()
+    history = json.loads((out / "history.json").read_text())
+    assert [h["stage"] for h in history] == [0, 1]  # no agreement at 1e-9: max_cycles
+    assert history[0]["dataset_size"] == config.random_playouts
+    assert history[1]["dataset_size"] == config.random_playouts + config.proposer_playouts_per_cycle
+    first = history[0]
+    assert first["predictor_train_nll"][-1] < first["predictor_train_nll"][0]
+    assert first["predictor_lr"][0] == config.predictor_lr
+    assert first["predictor_lr"][-1] == pytest.approx(config.predictor_lr_late)
+    assert history[1]["predictor_lr"] == [config.predictor_lr_late] * config.predictor_epochs
+    spacing = first["proposer_min_spacing"]
+    assert spacing[-1] > spacing[0]  # the predicted grid separates
+    for h in history:
+        assert 0 <= h["true_fold_fraction"] <= 1 and h["agreement"] >= 0
+    assert bool(state["regulariser_on"]) == history[-1]["regulariser_on"]
+
+
+def test_agreement_stops_the_cycles():
+    experiment = hexapod_pipeline.HexapodExperiment(tiny_config(min_cycles=1, max_cycles=5))
+    assert not experiment.finished([])
+    assert experiment.finished([{"agreement": 0.05}])  # <= the default tolerance 0.1
+    assert not experiment.finished([{"agreement": 0.5}])
+    late = hexapod_pipeline.HexapodExperiment(tiny_config(min_cycles=2, max_cycles=5))
+    assert not late.finished([{"agreement": 0.0}])  # min_cycles first
+    assert late.finished([{"agreement": 0.9}] * 5)  # max_cycles
+
+
+def test_grid_agreement_by_hand():
+    actual = np.array([[0.0, 0.0], [4.0, 0.0], [0.0, 2.0]])
+    predicted = actual + np.array([[0.0, 1.0], [0.0, 0.0], [3.0, 4.0]])
+    values = hexapod_pipeline.grid_agreement(predicted, actual)
+    assert values["pred_error_median"] == 1.0 and values["true_max_displacement"] == 4.0
+    assert values["agreement"] == 0.25
+
+
+def test_resume_matches_uninterrupted(full_run, tmp_path):
+    _, reference = full_run
+    out = tmp_path / "resumed"
+    config = tiny_config(agreement_tolerance=1e-9)
+    pipeline.train(config, out, show_progress=False, max_stages=1)
+    resumed = pipeline.train(config, out, resume=True, show_progress=False)
+    for a, b in zip(jax.tree.leaves(reference["params"]), jax.tree.leaves(resumed["params"]),
+                    strict=True):  # fmt: skip
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+    # A finished run resumes to itself without recompiling or training.
+    again = pipeline.train(config, out, resume=True, show_progress=False)
+    assert len(json.loads((out / "history.json").read_text())) == 2
+    for a, b in zip(jax.tree.leaves(again["params"]), jax.tree.leaves(resumed["params"]),
+                    strict=True):  # fmt: skip
+        np.testing.assert_array_equal(a, b)
+
+
+def test_evaluate_writes_metrics_figures_and_video(full_run):
+    out, _ = full_run
+    values = evaluation.evaluate_run(out)
+    saved = json.loads((out / "metrics.json").read_text())
+    assert saved == json.loads(json.dumps(values))
+    for key in (
+        "max_displacement", "fold_fraction", "walk_error_median", "min_spacing", "nn_spacing",
+        "pred_error_median", "wall_clock_collect_s", "wall_clock_predictor_s",
+        "wall_clock_proposer_s", "random_max_displacement",
+    ):  # fmt: skip
+        assert np.isfinite(saved[key]), key
+    config = tiny_config()
+    assert 1 <= saved["coverage_cells"] <= config.grid_side**2
+    assert saved["walk_targets"] == config.walk_targets
+    for name in ("outcome_grid.png", "walks.png", "training_curves.png"):
+        assert (out / name).stat().st_size > 1000
+    assert any(p.stat().st_size > 1000 for p in out.glob("gaits.*"))
+
+
+@pytest.mark.parametrize(
+    "field, value, message",
+    [
+        ("horizon", 11, "horizon"),
+        ("min_cycles", 3, "min_cycles"),
+        ("proposer_noise", -0.1, "proposer_noise must be >= 0"),
+        ("nll_form", "gauss", "nll_form must be one of"),
+        ("test_size", 0, "test_size must be an integer >= 1"),
+    ],
+)
+def test_bad_hexapod_config_values_fail_with_the_field_name(field, value, message):
+    with pytest.raises(ValueError, match=message):
+        tiny_config(**{field: value})
+
+
+def test_cli_rejects_a_bad_override_before_compiling(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        cli.main(["train", "hexapod", "--preset", "tiny", "--out", str(tmp_path / "x"),
+                  "--set", "grid_side=1", "--no-cache"])  # fmt: skip
+    assert "grid_side must be an integer >= 2" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
