@@ -11,7 +11,7 @@ from mjx_affordance import cli, configs, evaluation, hexapod_pipeline, pipeline
 
 def tiny_config(**overrides) -> configs.HexapodConfig:
     # Two cycles so that the proposer-data collection and the later-cycle schedule run too.
-    return configs.hexapod_config("tiny", **{"max_cycles": 2, **overrides})
+    return configs.hexapod_config("tiny", **{"max_cycles": 2, "proposer_steps": 300, **overrides})
 
 
 @pytest.fixture(scope="module")

@@ -4,6 +4,8 @@ One simulator (tiny preset, batch = G = 9 worlds) serves every test, so its one 
 (one time point for 9 worlds) is compiled once; hexapod.rollout adds one more (one world).
 """
 
+import warnings
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -57,19 +59,19 @@ def test_random_playouts_shapes_and_relativity(sim, random_playouts):
     scale = CONFIG.random_action_scale
     assert np.all(np.abs(actions) <= scale) and np.std(actions) > 0.5 * scale / np.sqrt(3)
     assert np.all(np.isfinite(states))
-    # The settled robot sits near the origin but not on it (the feet settle asymmetrically), so
-    # relative and absolute xy differ; the body moves a little in 3 time points.
-    assert 1.12 < 10 * float(states[0, 0, 2]) < 1.3  # 0.1 * height: still standing
+    height = 10 * np.asarray(states[..., 2])  # sensors hold 0.1 * z
+    assert height.min() > 0.5 and height.max() < C.SPAWN_HEIGHT  # no collapse, no launch
 
 
 def test_random_playouts_first_time_point_matches_rollout(sim, random_playouts):
     _, actions, states = random_playouts
     _, sensors = jax.jit(hexapod.rollout)(sim.model, sim.start_data, actions[0, :1])
     expected = hexapod.relative_sensors(sensors[0], sim.start_state)
-    # Differently compiled programs (vmapped or not) round differently in float32; one time point
-    # of contact-rich walking keeps them within ~1e-4 of each other (10 * angles magnify).
-    np.testing.assert_allclose(states[0, 0], expected, atol=2e-3)
-    np.testing.assert_allclose(states[0, 0, :2], expected[:2], atol=2e-4)
+    # Differently compiled programs (vmapped or not) round differently in float32. Measured after
+    # one time point: 1.4e-5 at most over the sensors (10 * angles magnify), 6e-9 on xy; a
+    # contact that starts one substep earlier in one of them could part them by more.
+    np.testing.assert_allclose(states[0, 0], expected, atol=5e-4)
+    np.testing.assert_allclose(states[0, 0, :2], expected[:2], atol=5e-5)
 
 
 def test_step_gives_absolute_sensors_of_the_playouts_relative_ones(sim, random_playouts):
@@ -199,3 +201,9 @@ def test_figure_and_video_files(outcomes, tmp_path):
     from PIL import Image
 
     assert Image.open(path).n_frames == qpos.shape[1]
+    # .mp4 needs an ffmpeg binary (PATH or the imageio-ffmpeg wheel); without one, a .gif.
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        path = viz.hexapod_gaits_video(qpos, tmp_path / "gaits.mp4", renderer="matplotlib")
+    assert path.suffix == (".gif" if viz._ffmpeg_path() is None else ".mp4")
+    assert path.stat().st_size > 100

@@ -42,14 +42,16 @@ ProposerApply = Callable[[Params, jax.Array, jax.Array], jax.Array]  # (params, 
 # jaxlib 0.10's CPU LAPACK kernels (jaxlib/cpu/lapack_kernels.cc: GetLapackBatchChunkSize,
 # ParallelBatchMap) split a batched factorisation into pieces on XLA's intra-op thread pool once
 # batch * n^3 / 3 >= 2e5 flops, and block the calling pool thread until the pieces are done. Each
-# MJX step of the hexapod has two independent batched Cholesky factorisations (the mass matrix and
-# implicitfast's M - dt D), which XLA's thunk executor may start at the same time: on a 2-thread
-# pool both threads then wait for pieces that no free thread is left to run. Measured on a 2-core
-# CPU with batch 100: hung in every run (gdb: both tf_XLAEigen threads in lapack_spotrf_ffi ->
-# ParallelBatchMap -> BlockingCounter::Wait). Below the threshold the kernel runs the whole batch
-# on the calling thread, so on the CPU the physics program steps groups of at most
-# _serial_lapack_worlds(nv) worlds (43 for nv = 24) one after another (lax.map over vmapped
-# groups); the other programs' kernels keep both threads.
+# MJX step of the hexapod runs two batched nv x nv Cholesky factorisations (lapack_spotrf_ffi)
+# that do not depend on each other (e.g. implicitfast's M - dt D and the constraint solver's), so
+# XLA's thunk executor may run them at the same time: on a 2-thread pool both threads then wait
+# for pieces that no free thread is left to run. Measured on a 2-core CPU, jaxlib 0.10.2, one
+# plain vmap over 100 worlds: 3 of 4 fresh processes hung (gdb: both tf_XLAEigen threads in
+# lapack_spotrf_ffi -> ParallelBatchMap -> BlockingCounter::Wait). Below the threshold the kernel
+# runs the whole batch on the calling thread, so on the CPU the physics program steps groups of at
+# most _serial_lapack_worlds(nv) worlds (43 for nv = 24) one after another (lax.map over vmapped
+# groups; as fast as one vmap on 2 cores, measured) and never takes the parallel path; XLA's own
+# kernels keep both threads.
 _LAPACK_PARALLEL_FLOPS = 200_000
 
 
@@ -268,7 +270,7 @@ class HexapodSimulator:
         Args:
           proposer_params: the proposer's parameters.
           key: PRNG key (grid points and noise).
-          noise: n; default ``config.proposer_noise`` (an argument of the compiled program).
+          noise: n; default ``config.proposer_noise`` (changing it does not recompile).
 
         Returns:
           starts [B, 24] (xy = 0), the executed actions (noise included) [B, L, 36], states
