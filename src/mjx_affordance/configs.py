@@ -290,9 +290,9 @@ HEXAPOD_PRESETS = {
     "paper": HexapodConfig(),
     # A few minutes on a 2-core CPU.
     "quick": HexapodConfig(
-        random_playouts=600,
+        random_playouts=400,
         proposer_playouts_per_cycle=100,
-        collect_batch=100,
+        collect_batch=50,  # MJX on a 2-core CPU runs fastest at 20-50 worlds (hexapod_sim)
         min_cycles=1,
         max_cycles=2,
         predictor_hidden=128,
@@ -300,7 +300,7 @@ HEXAPOD_PRESETS = {
         predictor_epochs_first=30,
         predictor_epochs=5,
         predictor_batch=20,
-        test_size=60,
+        test_size=40,
         proposer_steps=300,
         proposer_lr=1e-3,
         walk_targets=4,
