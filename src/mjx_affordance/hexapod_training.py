@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from mjx_affordance import configs, grid, losses, networks
+from mjx_affordance import configs, grid, losses, networks, training
 from mjx_affordance.data import HexapodDataset
 from mjx_affordance.envs import hexapod
 from mjx_affordance.envs import hexapod_constants as HC
@@ -217,13 +217,7 @@ def make_predictor_epoch(
 
     def epoch(params, opt_state, dataset: HexapodDataset, order, key):
         perm_key, noise_key = jax.random.split(key)
-        n_train = dataset.size - test_size
-        scores = jnp.where(
-            jnp.arange(dataset.capacity) < n_train,
-            jax.random.uniform(perm_key, (dataset.capacity,)),
-            2.0,
-        )
-        train_rows = jnp.roll(order, -test_size)[jnp.argsort(scores)]
+        train_rows, n_train = training.epoch_rows(perm_key, order, dataset.size, test_size)
         n_batches = jnp.maximum(n_train // batch, 0)
 
         def body(i, carry):

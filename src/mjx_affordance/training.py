@@ -110,6 +110,19 @@ def split_order(key: jax.Array, dataset: ReacherDataset) -> jax.Array:
     return jnp.argsort(scores).astype(jnp.int32)
 
 
+def epoch_rows(key: jax.Array, order: jax.Array, size: jax.Array, test_size: int):
+    """A fresh permutation of the training rows for one epoch, and how many there are.
+
+    ``order`` [capacity] is the run's split (split_order): ``order[:test_size]`` are held out and
+    only its first ``size`` entries are valid rows. Returns ([capacity] row indices whose first
+    ``size - test_size`` are the training rows in random order, [] their count).
+    """
+    capacity = order.shape[0]
+    n_train = size - test_size
+    scores = jnp.where(jnp.arange(capacity) < n_train, jax.random.uniform(key, (capacity,)), 2.0)
+    return jnp.roll(order, -test_size)[jnp.argsort(scores)], n_train
+
+
 def make_predictor_epoch(model: ReacherModel, optimizer, batch: int, test_size: int) -> Callable:
     """``epoch(params, opt_state, dataset, order, key) -> (params, opt_state, mean train MSE)``.
 
@@ -119,13 +132,7 @@ def make_predictor_epoch(model: ReacherModel, optimizer, batch: int, test_size: 
 
     def epoch(params, opt_state, dataset: ReacherDataset, order, key):
         perm_key, drop_key = jax.random.split(key)
-        n_train = dataset.size - test_size
-        scores = jnp.where(
-            jnp.arange(dataset.capacity) < n_train,
-            jax.random.uniform(perm_key, (dataset.capacity,)),
-            2.0,
-        )
-        train_rows = jnp.roll(order, -test_size)[jnp.argsort(scores)]
+        train_rows, n_train = epoch_rows(perm_key, order, dataset.size, test_size)
         n_batches = n_train // batch
 
         def body(i, carry):
