@@ -75,11 +75,11 @@ class ReacherConfig:
         _at_least(self, "final_predictor_epochs", 1)
         for name in ("predictor_lr", "predictor_lr_late", "proposer_lr", "coverage_radius",
                      "softmin_temperature", "grad_clip"):  # fmt: skip
-            if not getattr(self, name) > 0:
+            if not _number(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
-        if not 0 <= self.dropout < 1:
+        if not 0 <= _number(self, "dropout") < 1:
             raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
-        if not 0 <= self.proposer_noise <= 2:
+        if not 0 <= _number(self, "proposer_noise") <= 2:
             raise ValueError(f"proposer_noise must be in [0, 2], got {self.proposer_noise}")
         if self.test_size + self.predictor_batch > self.random_samples:
             raise ValueError(
@@ -110,6 +110,14 @@ class ReacherConfig:
 
     def to_json(self) -> str:
         return json.dumps(dataclasses.asdict(self), indent=2, sort_keys=True)
+
+
+def _number(config, name: str) -> float:
+    """The value of a real-valued field; ValueError naming it if it is not a number."""
+    value = getattr(config, name)
+    if not isinstance(value, int | float) or isinstance(value, bool):
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    return value
 
 
 def _at_least(config, name: str, low: int) -> None:
@@ -248,11 +256,11 @@ class HexapodConfig:
         for name in ("random_action_scale", "predictor_lr", "predictor_lr_late", "proposer_lr",
                      "softmin_temperature", "grad_clip", "coverage_cell", "residual_scale",
                      "action_scale", "agreement_tolerance"):  # fmt: skip
-            if not getattr(self, name) > 0:
+            if not _number(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         for name in ("proposer_noise", "input_noise_std", "smoothness_weight", "sigma_alpha",
                      "regulariser_on_spacing"):  # fmt: skip
-            if not getattr(self, name) >= 0:
+            if not _number(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.horizon > self.playout_length:
             raise ValueError(
@@ -350,13 +358,17 @@ def _from_json(cls, robot: str, text: str):
     fields = json.loads(text)
     if fields.get("robot") != robot:
         raise ValueError(f"config is for robot {fields.get('robot')!r}, not {robot!r}")
+    unknown = set(fields) - {f.name for f in dataclasses.fields(cls)}
+    if unknown:
+        raise ValueError(f"unknown {cls.__name__} fields: {sorted(unknown)}")
     return cls(**fields).validate()
 
 
 def config_from_json(text: str):
     """A run's config of either robot, from its JSON."""
-    robot = json.loads(text).get("robot")
-    if robot not in CONFIGS:
+    fields = json.loads(text)
+    robot = fields.get("robot") if isinstance(fields, dict) else None
+    if not isinstance(robot, str) or robot not in CONFIGS:
         raise ValueError(f"config is for unknown robot {robot!r}; allowed: {sorted(CONFIGS)}")
     return _from_json(CONFIGS[robot], robot, text)
 

@@ -28,16 +28,44 @@ from mjx_affordance import checkpoint, configs, data, training
 _PROPOSER_CHUNK = 100  # proposer steps per compiled call (one progress update each)
 
 
-def raise_if_not_finite(values: dict, stage: int, what: str) -> None:
-    """FloatingPointError naming the first non-finite entry (numbers, lists or arrays)."""
+def raise_if_not_finite(values: dict, stage: int, what: str, where: str = "") -> None:
+    """FloatingPointError naming the first non-finite entry (numbers, lists or arrays).
+
+    The message names the entry, with the index of its first non-finite element for lists and
+    arrays (e.g. ``predictor_train_mse[2]``: epoch 2), ``what`` (the part of the stage), the stage
+    and ``where`` (e.g. ", epoch 3").
+    """
     for name, value in values.items():
         if isinstance(value, dict):
-            raise_if_not_finite(value, stage, what)
+            raise_if_not_finite(value, stage, what, where)
         elif isinstance(value, str | bool) or value is None:
             continue
-        elif not np.all(np.isfinite(np.asarray(value, dtype=np.float64))):
+        else:
+            array = np.asarray(value, dtype=np.float64)
+            bad = ~np.isfinite(array)
+            if np.any(bad):
+                index = ", ".join(str(int(i)) for i in np.argwhere(bad)[0])
+                label = f"{name}[{index}]" if array.ndim else name
+                raise FloatingPointError(
+                    f"non-finite {label} in {what} at stage {stage}{where}; the last good "
+                    "checkpoint is kept"
+                )
+
+
+def raise_if_state_not_finite(state: dict, stage: int) -> None:
+    """FloatingPointError if a parameter or optimizer state of ``state`` is NaN or Inf.
+
+    The dataset is left out (its outcomes are checked when collected); checked on the device, one
+    boolean per array comes back.
+    """
+    flat = jax.tree_util.tree_flatten_with_path({k: v for k, v in state.items() if k != "dataset"})
+    for path, leaf in flat[0]:
+        if jnp.issubdtype(jnp.asarray(leaf).dtype, jnp.inexact) and not bool(
+            jnp.all(jnp.isfinite(leaf))
+        ):
             raise FloatingPointError(
-                f"non-finite {name} in {what} at stage {stage}; the last good checkpoint is kept"
+                f"non-finite {jax.tree_util.keystr(path)} in the state after stage {stage}; the "
+                "last good checkpoint is kept"
             )
 
 
@@ -105,9 +133,12 @@ def run(
         if stage == first:
             log["compile_s"] = {**compile_seconds, **log.get("compile_s", {})}
         raise_if_not_finite(log, stage, "the stage's results")
-        checkpoint.save(mngr, stage, state)
+        raise_if_state_not_finite(state, stage)
+        # The log first, then the checkpoint: a kill between the two leaves one entry more than
+        # checkpoints, which a resume drops (history[:first]); the other order would lose a log.
         history.append(log)
         checkpoint.write_history(out, history)
+        checkpoint.save(mngr, stage, state)
         if experiment.finished(history):
             break
     progress.close()
@@ -201,7 +232,9 @@ def _collect(compiled: _Compiled, key, n: int, dataset, stage: int, params=None)
         else:
             actions = compiled.proposer_actions(params, images, act_key)
         outcomes = compiled.sim.outcomes(scenes, actions)
-        raise_if_not_finite({"physics outcome": outcomes}, stage, "collection")
+        raise_if_not_finite(
+            {"physics outcome": outcomes}, stage, "collection", f", samples from {done}"
+        )
         take = min(n - done, actions.shape[0])
         dataset = data.add(dataset, images[:take], actions[:take], outcomes[:take])
         done += take
@@ -209,7 +242,9 @@ def _collect(compiled: _Compiled, key, n: int, dataset, stage: int, params=None)
     return dataset
 
 
-def _train_predictor(config, compiled, state, key, epochs: int, progress) -> tuple[dict, dict]:
+def _train_predictor(
+    config, compiled, state, key, epochs: int, progress, stage: int = -1
+) -> tuple[dict, dict]:
     dataset = state["dataset"]
     order = compiled.split_order(jax.random.fold_in(key, 0), dataset)
     params, opt_state = state["params"]["predictor"], state["predictor_opt"]
@@ -222,13 +257,16 @@ def _train_predictor(config, compiled, state, key, epochs: int, progress) -> tup
             params, opt_state, dataset, order, jax.random.fold_in(key, epoch + 1)
         )
         train_mse.append(float(loss))
+        raise_if_not_finite(
+            {"predictor train loss": train_mse[-1]}, stage, "predictor training", f", epoch {epoch}"
+        )
         progress.set_postfix(stage="predictor", epoch=epoch, train_mse=f"{train_mse[-1]:.4f}")
     test = float(compiled.test_mse(params, dataset, order))
     new = {**state, "params": {**state["params"], "predictor": params}, "predictor_opt": opt_state}
     return new, {"predictor_train_mse": train_mse, "predictor_test_mse": test}
 
 
-def _train_proposer(config, compiled, state, key, progress) -> tuple[dict, dict]:
+def _train_proposer(config, compiled, state, key, progress, stage: int = -1) -> tuple[dict, dict]:
     params, opt_state = state["params"]["proposer"], state["proposer_opt"]
     history = {"loss": [], "spread": [], "smoothness": [], "grad_norm": []}
     for chunk in range(-(-config.proposer_steps // _PROPOSER_CHUNK)):
@@ -237,6 +275,14 @@ def _train_proposer(config, compiled, state, key, progress) -> tuple[dict, dict]
             jax.random.fold_in(key, chunk),
         )  # fmt: skip
         metrics = jax.device_get(metrics)
+        for name in history:
+            bad = ~np.isfinite(np.asarray(metrics[name], np.float64))
+            if np.any(bad):
+                step = chunk * _PROPOSER_CHUNK + int(np.argwhere(bad.reshape(-1))[0, 0])
+                raise FloatingPointError(
+                    f"non-finite proposer {name} in proposer training at stage {stage}, chunk "
+                    f"{chunk}, step {step}; the last good checkpoint is kept"
+                )
         for name in history:
             history[name].append(float(np.mean(metrics[name])))
         progress.set_postfix(stage="proposer", step=(chunk + 1) * _PROPOSER_CHUNK,
@@ -292,13 +338,13 @@ class ReacherExperiment:
         last = stage == self.max_stages - 1
         epochs = config.final_predictor_epochs if last else config.predictor_epochs
         state, predictor_log = _train_predictor(
-            config, compiled, state, jax.random.fold_in(key, 2), epochs, progress
+            config, compiled, state, jax.random.fold_in(key, 2), epochs, progress, stage
         )
         log["predictor_s"] = time.perf_counter() - start
         raise_if_not_finite(predictor_log, stage, "predictor training")
         start = time.perf_counter()
         state, proposer_log = _train_proposer(
-            config, compiled, state, jax.random.fold_in(key, 3), progress
+            config, compiled, state, jax.random.fold_in(key, 3), progress, stage
         )
         log["proposer_s"] = time.perf_counter() - start
         raise_if_not_finite(proposer_log, stage, "proposer training")

@@ -89,7 +89,18 @@ def scene_from_objects(positions: jax.Array, is_sphere: jax.Array, present: jax.
       positions: [5, 3] object centres.
       is_sphere: [5] bool, sphere (radius 4) or cube (half-size 2).
       present: [5] bool, which of the 5 objects exist.
+
+    Raises:
+      ValueError: the shapes do not match the model's 5 object slots (checked before tracing).
     """
+    n = C.MAX_OBSTACLES
+    for name, value, shape in (("positions", positions, (n, 3)), ("is_sphere", is_sphere, (n,)),
+                               ("present", present, (n,))):  # fmt: skip
+        if jnp.shape(value) != shape:
+            raise ValueError(
+                f"{name} must have shape {shape} (the model has {n} object slots), got "
+                f"{jnp.shape(value)}"
+            )
     parked = jnp.asarray(_parked_positions(), jnp.float32)
     active = jnp.concatenate([present & is_sphere, present & ~is_sphere])
     placed = jnp.concatenate([positions, positions]).astype(jnp.float32)
