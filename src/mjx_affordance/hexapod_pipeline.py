@@ -165,13 +165,17 @@ class HexapodExperiment:
             log["predictor_train_nll"].append(float(metrics["nll"]))
             log["predictor_train_mse"].append(float(metrics["mse"]))
             log["predictor_lr"].append(lr)
+            pipeline.raise_if_not_finite(
+                {"predictor train nll": log["predictor_train_nll"][-1]}, stage,
+                "predictor training", f", epoch {epoch}",
+            )  # fmt: skip
             progress.set_postfix(stage="predictor", epoch=epoch, mse=f"{metrics['mse']:.4f}")
         test = jax.device_get(compiled["test_metrics"](params, dataset, order))
         log.update({f"predictor_test_{name}": float(value) for name, value in test.items()})
         new = {**state, "params": {**state["params"], "predictor": params}}
         return {**new, "predictor_opt": opt_state}, log
 
-    def _train_proposer(self, state: dict, key, progress) -> tuple[dict, dict]:
+    def _train_proposer(self, stage: int, state: dict, key, progress) -> tuple[dict, dict]:
         config, compiled = self.config, self.compiled
         params, opt_state = state["params"]["proposer"], state["proposer_opt"]
         regulariser_on = state["regulariser_on"]
@@ -185,6 +189,13 @@ class HexapodExperiment:
             )  # fmt: skip
             metrics = jax.device_get(metrics)
             for name in names:
+                bad = ~np.isfinite(np.asarray(metrics[name], np.float64)).reshape(-1)
+                if np.any(bad):
+                    step = chunk * _PROPOSER_CHUNK + int(np.argmax(bad))
+                    raise FloatingPointError(
+                        f"non-finite proposer {name} in proposer training at stage {stage}, "
+                        f"chunk {chunk}, step {step}; the last good checkpoint is kept"
+                    )
                 log[f"proposer_{name}"].append(float(np.mean(metrics[name])))
             progress.set_postfix(stage="proposer", step=(chunk + 1) * _PROPOSER_CHUNK,
                                  min_spacing=f"{log['proposer_min_spacing'][-1]:.3f}")  # fmt: skip
@@ -218,7 +229,9 @@ class HexapodExperiment:
         log["predictor_s"] = time.perf_counter() - begin
         pipeline.raise_if_not_finite(predictor_log, stage, "predictor training")
         begin = time.perf_counter()
-        state, proposer_log = self._train_proposer(state, jax.random.fold_in(key, 3), progress)
+        state, proposer_log = self._train_proposer(
+            stage, state, jax.random.fold_in(key, 3), progress
+        )
         log["proposer_s"] = time.perf_counter() - begin
         pipeline.raise_if_not_finite(proposer_log, stage, "proposer training")
         compiled_mid = set(self.sim.compile_seconds)
