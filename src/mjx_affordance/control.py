@@ -9,7 +9,6 @@ in MJX. Everything is batched over targets (worlds).
 from collections.abc import Callable
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from mjx_affordance import configs, grid, hexapod_sim, hexapod_training
@@ -28,13 +27,10 @@ def make_planner(config: configs.HexapodConfig, model: hexapod_training.HexapodM
     """
 
     def plan(params, state, wanted, steps_left):
-        relative = hexapod.relative_sensors(state, state)
-        _, means, _ = hexapod_training.imagine_grid(model, params, relative, config.horizon)
-        reached = jnp.take(means, steps_left - 1, axis=1)  # [G, 24]
-        outcomes = hexapod_training.displacement(reached, relative)
-        omega = grid.omega_for_target(
-            outcomes, wanted, config.grid_side, symmetric=config.symmetric_grid
+        omega, outcomes = hexapod_training.plan_omega(
+            model, params, state, wanted, steps_left, config.horizon
         )
+        relative = hexapod.relative_sensors(state, state)
         action = model.nets.proposer.apply(params["proposer"], relative, omega)
         return omega, action, outcomes
 

@@ -188,14 +188,8 @@ class HexapodExperiment:
                 jax.random.fold_in(key, chunk),
             )  # fmt: skip
             metrics = jax.device_get(metrics)
+            pipeline.raise_if_steps_not_finite(metrics, names, stage, chunk, _PROPOSER_CHUNK)
             for name in names:
-                bad = ~np.isfinite(np.asarray(metrics[name], np.float64)).reshape(-1)
-                if np.any(bad):
-                    step = chunk * _PROPOSER_CHUNK + int(np.argmax(bad))
-                    raise FloatingPointError(
-                        f"non-finite proposer {name} in proposer training at stage {stage}, "
-                        f"chunk {chunk}, step {step}; the last good checkpoint is kept"
-                    )
                 log[f"proposer_{name}"].append(float(np.mean(metrics[name])))
             progress.set_postfix(stage="proposer", step=(chunk + 1) * _PROPOSER_CHUNK,
                                  min_spacing=f"{log['proposer_min_spacing'][-1]:.3f}")  # fmt: skip

@@ -396,7 +396,12 @@ def make_proposer_steps(
 
 
 def plan_omega(
-    model: HexapodModel, params: dict, state: jax.Array, target: jax.Array, steps_left: int
+    model: HexapodModel,
+    params: dict,
+    state: jax.Array,
+    target: jax.Array,
+    steps_left,
+    horizon: int | None = None,
 ) -> tuple[jax.Array, jax.Array]:
     """The control point whose imagined outcome reaches a target displacement (the affordance).
 
@@ -405,13 +410,15 @@ def plan_omega(
       params: {'predictor', 'proposer'} params.
       state: [24] the current state; its xy is taken relative to itself (a no-op if already 0).
       target: [2] the displacement wanted from the current position (physical units).
-      steps_left: time points of the plan (static).
+      steps_left: time points of the plan (static, unless ``horizon`` is given).
+      horizon: if given (static, >= steps_left), the grid is imagined over ``horizon`` time points
+        and read at ``steps_left``, which may then be traced: one program for every steps_left.
 
     Returns:
-      (omega [2], predicted_grid [G, 2] the grid's imagined final displacements).
+      (omega [2], predicted_grid [G, 2] the grid's imagined displacements after steps_left).
     """
     state = hexapod.relative_sensors(state, state)
-    _, means, _ = imagine_grid(model, params, state, steps_left)
-    predicted = displacement(means[:, -1], state)
+    _, means, _ = imagine_grid(model, params, state, steps_left if horizon is None else horizon)
+    predicted = displacement(jnp.take(means, steps_left - 1, axis=1), state)
     omega = grid.omega_for_target(predicted, target, model.side, symmetric=model.symmetric)
     return omega, predicted

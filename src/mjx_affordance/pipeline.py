@@ -52,6 +52,21 @@ def raise_if_not_finite(values: dict, stage: int, what: str, where: str = "") ->
                 )
 
 
+def raise_if_steps_not_finite(
+    metrics: dict, names, stage: int, chunk: int, chunk_size: int, what: str = "proposer training"
+) -> None:
+    """FloatingPointError naming the stage, chunk and step of the first non-finite per-step metric
+    (``metrics[name]`` [chunk_size] from one compiled chunk of steps)."""
+    for name in names:
+        bad = ~np.isfinite(np.asarray(metrics[name], np.float64)).reshape(-1)
+        if np.any(bad):
+            step = chunk * chunk_size + int(np.argmax(bad))
+            raise FloatingPointError(
+                f"non-finite proposer {name} in {what} at stage {stage}, chunk {chunk}, step "
+                f"{step}; the last good checkpoint is kept"
+            )
+
+
 def raise_if_state_not_finite(state: dict, stage: int) -> None:
     """FloatingPointError if a parameter or optimizer state of ``state`` is NaN or Inf.
 
@@ -275,14 +290,7 @@ def _train_proposer(config, compiled, state, key, progress, stage: int = -1) -> 
             jax.random.fold_in(key, chunk),
         )  # fmt: skip
         metrics = jax.device_get(metrics)
-        for name in history:
-            bad = ~np.isfinite(np.asarray(metrics[name], np.float64))
-            if np.any(bad):
-                step = chunk * _PROPOSER_CHUNK + int(np.argwhere(bad.reshape(-1))[0, 0])
-                raise FloatingPointError(
-                    f"non-finite proposer {name} in proposer training at stage {stage}, chunk "
-                    f"{chunk}, step {step}; the last good checkpoint is kept"
-                )
+        raise_if_steps_not_finite(metrics, history, stage, chunk, _PROPOSER_CHUNK)
         for name in history:
             history[name].append(float(np.mean(metrics[name])))
         progress.set_postfix(stage="proposer", step=(chunk + 1) * _PROPOSER_CHUNK,
