@@ -6,7 +6,15 @@ import jax
 import numpy as np
 import pytest
 
-from mjx_affordance import cli, configs, evaluation, hexapod_pipeline, pipeline
+from mjx_affordance import (
+    cli,
+    configs,
+    control,
+    evaluation,
+    hexapod_pipeline,
+    hexapod_sim,
+    pipeline,
+)
 
 
 def tiny_config(**overrides) -> configs.HexapodConfig:
@@ -94,6 +102,33 @@ def test_evaluate_writes_metrics_figures_and_video(full_run):
     assert any(p.stat().st_size > 1000 for p in out.glob("gaits.*"))
 
 
+def test_walk_replan_modes_and_the_true_planner(full_run):
+    out, _ = full_run
+    config, experiment, state = pipeline.load_run(out)
+    model, params = experiment.model, state["params"]
+    sim = hexapod_sim.HexapodSimulator(config, model.nets.proposer.apply, model.grid)
+    targets = np.array([[0.4, -0.3], [-0.2, 0.5]], np.float32)[: config.walk_targets]
+    walks = {
+        "continue": control.walk_to_targets(config, model, params, sim, targets),
+        "restart": control.walk_to_targets(config, model, params, sim, targets, replan="restart"),
+        "true": control.walk_to_targets(config, model, params, sim, targets, planner="true"),
+    }
+    for name, walk in walks.items():
+        assert walk["path"].shape == (len(targets), config.horizon + 1, 2), name
+        assert np.all(np.isfinite(walk["error"])) and np.all(np.abs(walk["omegas"]) <= 1), name
+    # From the rest state, both frames plan the same first omega.
+    np.testing.assert_allclose(
+        walks["continue"]["omegas"][:, 0], walks["restart"]["omegas"][:, 0], atol=1e-5
+    )
+    # The true planner's grid of continued policies from rest is the true outcome grid.
+    rest = sim.start_batch(model.grid.shape[0])
+    continued = sim.continued_outcomes(params["proposer"], rest, model.grid, config.horizon)
+    outcome = sim.grid_outcomes(params["proposer"], config.horizon)
+    np.testing.assert_allclose(continued, outcome["displacement"], atol=1e-4)
+    with pytest.raises(ValueError, match="planner must be one of"):
+        control.walk_to_targets(config, model, params, sim, targets, planner="oracle")
+
+
 @pytest.mark.parametrize(
     "field, value, message",
     [
@@ -102,6 +137,7 @@ def test_evaluate_writes_metrics_figures_and_video(full_run):
         ("proposer_noise", -0.1, "proposer_noise must be >= 0"),
         ("nll_form", "gauss", "nll_form must be one of"),
         ("test_size", 0, "test_size must be an integer >= 1"),
+        ("walk_replan", "jump", "walk_replan must be one of"),
     ],
 )
 def test_bad_hexapod_config_values_fail_with_the_field_name(field, value, message):

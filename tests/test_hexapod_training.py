@@ -290,3 +290,24 @@ def test_plan_omega_reaches_a_target_inside_the_predicted_grid(model, params, im
     omega_moved, predicted_moved = plan(params, moved, target)
     np.testing.assert_allclose(predicted_moved, predicted, atol=1e-5 * scale)
     np.testing.assert_allclose(omega_moved, omega, atol=1e-4)
+
+
+def test_plan_omega_continues_the_policies_in_the_walks_frame(model, params, imagine):
+    plan = jax.jit(lambda p, s, t, o: ht.plan_omega(model, p, s, t, 2, origin=o))
+    origin = _rest_state(15)
+    origin[:2] = [0.5, 0.2]  # absolute
+    state = _rest_state(16)
+    state[:2] = origin[:2] + [0.3, -0.1]  # walked 3 units in x, -1 in y
+    target = jnp.array([4.0, 1.0])
+    omega, predicted = plan(params, state, target, origin)
+    # The policies continue from the state relative to the origin; the grid is measured from it.
+    relative = state.copy()
+    relative[:2] -= origin[:2]
+    _, means, _ = imagine(params, relative)
+    np.testing.assert_allclose(predicted, means[:, -1, :2] / 0.1, rtol=1e-5, atol=1e-5)
+    assert omega.shape == (2,) and np.all(np.abs(omega) <= 1)
+    # At the origin itself, the walk's frame is the fresh plan's.
+    fresh = jax.jit(lambda p, s, t: ht.plan_omega(model, p, s, t, 2))
+    for a, b in zip(plan(params, origin, target, origin), fresh(params, origin, target),
+                    strict=True):  # fmt: skip
+        np.testing.assert_allclose(a, b, atol=1e-5)

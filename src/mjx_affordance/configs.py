@@ -176,6 +176,7 @@ REACHER_PRESETS["tiny"] = dataclasses.replace(
 
 NllForm = Literal["standard", "original"]
 SigmaForm = Literal["original", "mean_sigma"]
+WalkReplan = Literal["continue", "restart"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -238,6 +239,9 @@ class HexapodConfig:
     grad_clip: float = 1.0
     # Evaluation on the true simulator.
     walk_targets: int = 20
+    # How the walking controller re-plans (control.py): "continue" the grid policies in the walk's
+    # frame, or "restart" fresh policies from the current state every time point.
+    walk_replan: WalkReplan = "continue"
     coverage_cell: float = 1.0  # side of the plane cells counted by the "unique cells" coverage
     checkpoint_keep: int = 2
 
@@ -278,7 +282,8 @@ class HexapodConfig:
             )
         for name, allowed in (("spread_objective", ("min", "softmin", "nn")),
                               ("nll_form", ("standard", "original")),
-                              ("sigma_form", ("original", "mean_sigma"))):  # fmt: skip
+                              ("sigma_form", ("original", "mean_sigma")),
+                              ("walk_replan", ("continue", "restart"))):  # fmt: skip
             if getattr(self, name) not in allowed:
                 raise ValueError(
                     f"{name} must be one of {', '.join(allowed)}; got {getattr(self, name)!r}"

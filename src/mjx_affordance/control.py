@@ -4,37 +4,87 @@ At each time point the controller reads the TRUE state, predicts the outcome gri
 points left (the proposer closed loop through the learned predictor), picks omega by the inverse
 map of that grid (grid.omega_for_target), and executes one time point of the proposer's action
 in MJX. Everything is batched over targets (worlds).
+
+Re-planning (``replan``):
+
+- ``"continue"`` (default): the grid policies continue from the current state in the frame of the
+  walk's start, the frame they were trained in (the proposer sees its displacement so far, as at
+  later time points of a training rollout); the target stays the displacement from the start.
+- ``"restart"``: every time point starts fresh grid policies from the current state (the
+  proposer sees xy = 0 and the first time points of its gaits), aimed at the displacement still
+  wanted.
+
+Planner (``planner``): ``"learned"`` predicts the grid through the predictor (the interface as
+the paper defines it); ``"true"`` simulates every grid policy's continuation in MJX from a copy
+of each world (G worlds per target): the interface's floor with a perfect predictor.
 """
 
+import functools
 from collections.abc import Callable
+from typing import Literal
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from mjx_affordance import configs, grid, hexapod_sim, hexapod_training
 from mjx_affordance.envs import hexapod
 
+Replan = configs.WalkReplan
+REPLANS = ("continue", "restart")
+Planner = Literal["learned", "true"]
+PLANNERS = ("learned", "true")
 
-def make_planner(config: configs.HexapodConfig, model: hexapod_training.HexapodModel) -> Callable:
-    """A planner ``plan(params, state, wanted, steps_left) -> (omega, action, outcome grid)``.
 
-    Shapes: state [24], wanted [2], steps_left [], omega [2], action [36], outcome grid [G, 2].
+def make_planner(
+    config: configs.HexapodConfig,
+    model: hexapod_training.HexapodModel,
+    replan: Replan = "continue",
+) -> Callable:
+    """A planner ``plan(params, state, origin, target, steps_left) -> (omega, action, grid)``.
 
-    ``state`` is the true sensor vector (absolute); ``wanted`` the displacement still wanted from
-    the current position (physical units); ``steps_left`` (traced, 1..horizon) the time points
-    left. One program serves every ``steps_left``: the grid is imagined over the full horizon and
-    read at the time point ``steps_left``.
+    Shapes: state and origin [24], target [2], steps_left [], omega [2], action [36], grid
+    [G, 2].
+
+    ``state`` is the true sensor vector (absolute), ``origin`` the walk's start (absolute),
+    ``target`` the displacement wanted from the origin (physical units), ``steps_left`` (traced,
+    1..horizon) the time points left. The grid is the imagined displacements from the origin
+    after ``steps_left``. One program serves every ``steps_left``: the grid is imagined over the
+    full horizon and read at the time point ``steps_left``.
     """
+    if replan not in REPLANS:
+        raise ValueError(f"replan must be one of {', '.join(REPLANS)}; got {replan!r}")
 
-    def plan(params, state, wanted, steps_left):
+    def plan(params, state, origin, target, steps_left):
+        if replan == "continue":
+            frame, wanted, offset = origin, target, 0.0
+        else:
+            offset = hexapod_training.displacement(state, origin)
+            frame, wanted = state, target - offset
         omega, outcomes = hexapod_training.plan_omega(
-            model, params, state, wanted, steps_left, config.horizon
+            model, params, state, wanted, steps_left, config.horizon, origin=frame
         )
-        relative = hexapod.relative_sensors(state, state)
+        relative = hexapod.relative_sensors(state, frame)
         action = model.nets.proposer.apply(params["proposer"], relative, omega)
-        return omega, action, outcomes
+        return omega, action, outcomes + offset
 
     return plan
+
+
+@functools.partial(jax.jit, static_argnames=("side", "symmetric"))
+def _invert_grids(outcomes: jax.Array, targets: jax.Array, side: int, symmetric: bool):
+    """grid.omega_for_target per world: grids [W, G, 2], targets [W, 2] -> omegas [W, 2]."""
+    invert = lambda g, t: grid.omega_for_target(g, t, side, symmetric=symmetric)
+    return jax.vmap(invert)(outcomes, targets)
+
+
+def _true_plan(model, params, sim, data, targets, steps_left: int) -> jax.Array:
+    """Omegas [W, 2] by the inverse map of each world's TRUE grid: G forks per world."""
+    n, g = targets.shape[0], model.grid.shape[0]
+    forks = jax.tree.map(lambda x: jnp.repeat(x, g, axis=0), data)
+    omegas = jnp.tile(model.grid, (n, 1))
+    outcomes = sim.continued_outcomes(params["proposer"], forks, omegas, steps_left)
+    return _invert_grids(outcomes.reshape(n, g, 2), targets, model.side, model.symmetric)
 
 
 def random_grid_targets(
@@ -55,24 +105,36 @@ def walk_to_targets(
     sim: hexapod_sim.HexapodSimulator,
     targets: jax.Array,
     plan: Callable | None = None,
+    replan: Replan | None = None,
+    planner: Planner = "learned",
 ) -> dict:
     """Walks one robot per target [W, 2] (displacements from the rest state) for ``horizon``
     time points, re-planning from the true state before each.
+
+    Args:
+      plan: a planner from :func:`make_planner` (default: one for ``replan``).
+      replan: "continue" or "restart" (module docstring); default ``config.walk_replan``.
+      planner: "learned" (the predictor) or "true" (MJX forks; always "continue").
 
     Returns:
       {"reached": [W, 2] final displacements, "error": [W] distances to the targets,
        "path": [W, horizon + 1, 2] displacement after each time point, "omegas": [W, horizon, 2]}.
     """
-    plan = plan or make_planner(config, model)
-    plan_all = jax.jit(jax.vmap(plan, in_axes=(None, 0, 0, None)))
+    if planner not in PLANNERS:
+        raise ValueError(f"planner must be one of {', '.join(PLANNERS)}; got {planner!r}")
+    plan = plan or make_planner(config, model, replan or config.walk_replan)
+    plan_all = jax.jit(jax.vmap(plan, in_axes=(None, 0, 0, 0, None)))
     n = targets.shape[0]
     data = sim.start_batch(n)
     start = jax.vmap(hexapod.sensors)(data)
     state = start
     path, omegas = [np.zeros((n, 2))], []
     for t in range(config.horizon):
-        position = hexapod_training.displacement(state, start)
-        omega, action, _ = plan_all(params, state, targets - position, config.horizon - t)
+        if planner == "true":
+            omega = _true_plan(model, params, sim, data, targets, config.horizon - t)
+            action = sim.policy_actions(params["proposer"], state, omega)
+        else:
+            omega, action, _ = plan_all(params, state, start, targets, config.horizon - t)
         data, state = sim.step(data, action)
         path.append(np.asarray(hexapod_training.displacement(state, start)))
         omegas.append(np.asarray(omega))

@@ -22,7 +22,7 @@ from flax import struct
 from mujoco import mjx
 from mujoco import rollout as mj_rollout
 
-from mjx_affordance import configs
+from mjx_affordance import configs, sharding
 from mjx_affordance.envs import hexapod_constants as HC
 from mjx_affordance.envs import reacher
 from mjx_affordance.envs import reacher_constants as RC
@@ -122,14 +122,17 @@ class ReacherSimulator:
 
     ``images(scenes)`` and ``outcomes(scenes, actions)`` take any number N of worlds and run them
     ``batch`` at a time (the last chunk padded), so collection and evaluation share one compiled
-    physics program. Compile times are kept in ``compile_seconds``.
+    physics program. Compile times are kept in ``compile_seconds``. With a ``mesh`` of several
+    devices each chunk of worlds is split over them (``batch`` must divide by the device count).
     """
 
     backend: SimBackend = "mjx"
 
-    def __init__(self, model: mjx.Model, batch: int):
+    def __init__(self, model: mjx.Model, batch: int, mesh: jax.sharding.Mesh | None = None):
+        sharding.check_divisible(mesh, batch=batch)
         self.model = model
         self.batch = batch
+        self.mesh = mesh
         self.compile_seconds: dict[str, float] = {}
         self._images = jax.jit(jax.vmap(lambda s: reacher.scene_image(model, s)))
         self._outcomes = jax.jit(jax.vmap(lambda s, a: reacher.act_from_rest(model, s, a)))
@@ -139,15 +142,14 @@ class ReacherSimulator:
         n = args[0].active.shape[0]
         pad = -n % self.batch
         padded = jax.tree.map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], pad, 0)]), args)
+        chunk = lambda i: sharding.shard_batch(
+            jax.tree.map(lambda x: x[i : i + self.batch], padded), self.mesh, "batch"
+        )
         if name not in self._compiled:
-            first = jax.tree.map(lambda x: x[: self.batch], padded)
             start = time.perf_counter()
-            self._compiled[name] = fn.lower(*first).compile()
+            self._compiled[name] = fn.lower(*chunk(0)).compile()
             self.compile_seconds[name] = time.perf_counter() - start
-        outs = [
-            self._compiled[name](*jax.tree.map(lambda x, i=i: x[i : i + self.batch], padded))
-            for i in range(0, n + pad, self.batch)
-        ]
+        outs = [self._compiled[name](*chunk(i)) for i in range(0, n + pad, self.batch)]
         return jnp.concatenate(outs)[:n]
 
     def images(self, scenes: reacher.Scene) -> jax.Array:
@@ -185,6 +187,7 @@ class MujocoReacherSimulator(ReacherSimulator):
       batch: worlds per MJX images call; the rollout runs ``min(batch, 1024)`` worlds per call.
       mj_model: the same arm in C MuJoCo; default :func:`reacher.load_mj_model`.
       nthread: rollout threads (one MjData each); default ``os.cpu_count()``.
+      mesh: devices to split the MJX images' worlds over (the rollout runs on the host).
     """
 
     backend: SimBackend = "mujoco"
@@ -195,8 +198,9 @@ class MujocoReacherSimulator(ReacherSimulator):
         batch: int,
         mj_model: mujoco.MjModel | None = None,
         nthread: int | None = None,
+        mesh: jax.sharding.Mesh | None = None,
     ):
-        super().__init__(model, batch)
+        super().__init__(model, batch, mesh)
         self.mj_model = reacher.load_mj_model() if mj_model is None else mj_model
         if self.mj_model.nsensordata != RC.OUTCOME_SIZE:
             raise ValueError(
@@ -256,13 +260,17 @@ def resolve_sim_backend(backend: str) -> SimBackend:
 
 
 def make_reacher_simulator(
-    config_or_backend: configs.ReacherConfig | str, batch: int | None = None
+    config_or_backend: configs.ReacherConfig | str,
+    batch: int | None = None,
+    mesh: jax.sharding.Mesh | None = None,
 ) -> ReacherSimulator:
     """The reacher simulator of a config's ``sim_backend`` (or of a backend name).
 
     Args:
       config_or_backend: a ReacherConfig, or one of "auto", "mjx", "mujoco".
       batch: worlds per compiled call; default the config's ``collect_batch``.
+      mesh: devices to split the MJX programs' worlds over; default None (one device). The
+        C MuJoCo backend's rollouts run on the host whatever the mesh.
     """
     if isinstance(config_or_backend, str):
         backend = config_or_backend
@@ -272,7 +280,7 @@ def make_reacher_simulator(
         backend = config_or_backend.sim_backend
         batch = config_or_backend.collect_batch if batch is None else batch
     cls = {"mjx": ReacherSimulator, "mujoco": MujocoReacherSimulator}[resolve_sim_backend(backend)]
-    return cls(reacher.make_model(), batch)
+    return cls(reacher.make_model(), batch, mesh=mesh)
 
 
 def random_actions(key: jax.Array, n: int) -> jax.Array:

@@ -13,6 +13,14 @@ The run stops after the first cycle >= ``min_cycles`` whose median predicted-vs-
 at most ``agreement_tolerance`` x the true grid's largest displacement (the original's "reasonable
 agreement between predictions and outcomes after training the proposer but before training the
 predictor again"), or after ``max_cycles``.
+
+Several devices (``sharding``; all local devices by default): the playouts' worlds and each
+predictor minibatch of playouts are split over the devices (``collect_batch`` and
+``predictor_batch`` must divide by their number); parameters, optimizer states and the dataset are
+replicated. The proposer is replicated too: it trains from ONE start state over the G grid points,
+and G = 49 or 81 divides by no even device count, while its whole step (G closed-loop unrolls of
+two small MLPs) is far too small to gain from splitting. The grid's true outcomes (agreement, G
+worlds) are split only where the device count divides G, else replicated (hexapod_sim).
 """
 
 import time
@@ -21,7 +29,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_affordance import configs, data, grid, hexapod_sim, hexapod_training, losses, pipeline
+from mjx_affordance import (
+    configs,
+    data,
+    grid,
+    hexapod_sim,
+    hexapod_training,
+    losses,
+    pipeline,
+    sharding,
+)
 from mjx_affordance.envs import hexapod
 
 _PROPOSER_CHUNK = 100  # proposer steps per compiled call (one progress update each)
@@ -50,8 +67,13 @@ def grid_agreement(predicted: np.ndarray, actual: np.ndarray) -> dict:
 class HexapodExperiment:
     """The hexapod's Algorithm 1 (module docstring) for :func:`pipeline.run`."""
 
-    def __init__(self, config: configs.HexapodConfig):
+    def __init__(self, config: configs.HexapodConfig, mesh: jax.sharding.Mesh | None = None):
+        """``mesh``: the devices to split batches over; default all local devices."""
         self.config = config.validate()
+        self.mesh = sharding.make_mesh() if mesh is None else mesh
+        sharding.check_divisible(
+            self.mesh, collect_batch=config.collect_batch, predictor_batch=config.predictor_batch
+        )
         self.model = hexapod_training.make_hexapod_model(config)
         self.opt = hexapod_training.make_optimizers(config)
         self.max_stages = config.max_cycles
@@ -62,18 +84,21 @@ class HexapodExperiment:
         key = jax.random.fold_in(jax.random.key(config.seed), 10**6)
         params = hexapod_training.init_params(self.model, key)
         predictor_opt, proposer_opt = self.opt
-        return {
+        state = {
             "params": params,
             "predictor_opt": predictor_opt.init(params["predictor"]),
             "proposer_opt": proposer_opt.init(params["proposer"]),
             "dataset": data.empty_hexapod_dataset(config.capacity, config.playout_length),
             "regulariser_on": jnp.zeros((), bool),
         }
+        return sharding.replicate(state, self.mesh)
 
     def compile(self, state: dict) -> dict:
         config, model = self.config, self.model
         predictor_opt, proposer_opt = self.opt
-        self.sim = hexapod_sim.HexapodSimulator(config, model.nets.proposer.apply, model.grid)
+        self.sim = hexapod_sim.HexapodSimulator(
+            config, model.nets.proposer.apply, model.grid, mesh=self.mesh
+        )
         epoch = hexapod_training.make_predictor_epoch(
             model, predictor_opt, config.predictor_batch, config.nll_form, config.test_size
         )
@@ -84,7 +109,7 @@ class HexapodExperiment:
         )
         key = jax.random.key(0)
         params, dataset = state["params"], state["dataset"]
-        order = jnp.zeros(dataset.capacity, jnp.int32)
+        order = sharding.replicate(jnp.zeros(dataset.capacity, jnp.int32), self.mesh)
         start = self._start()
         jobs = {
             "split_order": (hexapod_training.split_order, (key, dataset)),
@@ -110,7 +135,8 @@ class HexapodExperiment:
         self.compiled = {}
         for name, (fn, args) in jobs.items():
             begin = time.perf_counter()
-            self.compiled[name] = jax.jit(fn).lower(*args).compile()
+            with sharding.use(self.mesh):  # constrain_batch in the epoch splits its playouts
+                self.compiled[name] = jax.jit(fn).lower(*args).compile()
             seconds[name] = time.perf_counter() - begin
         return seconds
 
@@ -141,7 +167,8 @@ class HexapodExperiment:
                 )
             pipeline.raise_if_not_finite({"physics states": states}, stage, "collection")
             take = min(n - done, actions.shape[0])
-            dataset = data.add_playouts(dataset, starts[:take], actions[:take], states[:take])
+            rows = sharding.replicate((starts[:take], actions[:take], states[:take]), self.mesh)
+            dataset = data.add_playouts(dataset, *rows)
             done += take
         jax.block_until_ready(dataset.size)
         return {**state, "dataset": dataset}

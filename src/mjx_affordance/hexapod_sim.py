@@ -19,6 +19,13 @@ States given out by the playouts are relative to the playout's start
 (``hexapod.relative_sensors``): the networks are translation invariant in the plane. Every playout
 starts from the same rest state, so every start has xy = 0.
 
+With a ``mesh`` of several devices (``sharding.make_mesh``), a program's W worlds are split over
+the devices when W divides by their number (the playouts: B must), and replicated on every device
+otherwise (the G = 49 or 81 grid policies, a controller's odd W): the worlds are independent, so
+either placement gives the same numbers up to rounding, and each program keeps one placement per
+W. (A CPU has several devices only in tests; there, W above ``world_group`` is grouped across the
+split, which GSPMD partitions correctly if not optimally.)
+
 Shapes: B = ``batch`` worlds, L = ``config.playout_length`` time points, G grid points, T time
 points of a grid policy, W worlds of :meth:`HexapodSimulator.step`; actions [.., 36], states
 [.., 24].
@@ -32,7 +39,7 @@ import jax
 import jax.numpy as jnp
 from mujoco import mjx
 
-from mjx_affordance import configs
+from mjx_affordance import configs, sharding
 from mjx_affordance.envs import hexapod
 from mjx_affordance.envs import hexapod_constants as C
 
@@ -128,6 +135,7 @@ class HexapodSimulator:
       start_state: [24] its sensors, absolute.
       world_group: on the CPU, the most worlds the physics program steps at once (groups run
         one after another; see _LAPACK_PARALLEL_FLOPS); None elsewhere (all at once).
+      mesh: the devices the worlds are split over (module docstring), or None for one device.
       compile_seconds: {program name: seconds}; ``settle`` is the jit of ``hexapod.settled_data``
         including its one run, ``physics_W{W}`` the time-point program for W worlds,
         ``policy_W{W}`` the closed-loop action program.
@@ -139,6 +147,7 @@ class HexapodSimulator:
         proposer_apply: ProposerApply,
         grid: jax.Array,
         batch: int | None = None,
+        mesh: jax.sharding.Mesh | None = None,
     ):
         """
         Args:
@@ -147,9 +156,11 @@ class HexapodSimulator:
             (``networks.make_hexapod_networks(...).proposer.apply``).
           grid: [G, 2] control points.
           batch: worlds per playout call; default ``config.collect_batch``.
+          mesh: devices to split the worlds over (``sharding.make_mesh``); default None.
 
         Raises:
-          ValueError: grid is not [G, 2] or batch < 1.
+          ValueError: grid is not [G, 2], batch < 1, or batch does not divide by the mesh's
+            device count.
         """
         grid = jnp.asarray(grid, jnp.float32)
         if grid.ndim != 2 or grid.shape[1] != 2 or grid.shape[0] < 1:
@@ -160,6 +171,8 @@ class HexapodSimulator:
         self.batch = config.collect_batch if batch is None else batch
         if self.batch < 1:
             raise ValueError(f"batch must be >= 1, got {self.batch}")
+        sharding.check_divisible(mesh, batch=self.batch)
+        self.mesh = mesh
         self.model = hexapod.make_model()
         # On the CPU, worlds are stepped in groups that avoid jaxlib's deadlocking parallel
         # LAPACK path (see _LAPACK_PARALLEL_FLOPS); accelerators batch all worlds at once.
@@ -172,6 +185,8 @@ class HexapodSimulator:
         # The same program as tests/test_hexapod.py's: one persistent-cache entry for both.
         self.start_data = jax.block_until_ready(jax.jit(hexapod.settled_data)(self.model))
         self.compile_seconds["settle"] = time.perf_counter() - start
+        # On every device, so that it mixes with the replicated parameters and split worlds.
+        self.start_data = sharding.replicate(self.start_data, mesh)
         self.start_state = hexapod.sensors(self.start_data)
 
     @property
@@ -186,9 +201,18 @@ class HexapodSimulator:
             self.compile_seconds[name] = time.perf_counter() - start
         return self._compiled[name]
 
+    def _place(self, worlds):
+        """Leaves [W, ...] split over the mesh if W divides by its devices, else replicated."""
+        if sharding.num_devices(self.mesh) == 1:
+            return worlds
+        if jax.tree.leaves(worlds)[0].shape[0] % self.mesh.size:
+            return sharding.replicate(worlds, self.mesh)
+        return sharding.shard_batch(worlds, self.mesh)
+
     def _physics(self, data_batch: mjx.Data, actions: jax.Array):
         """One time point of W worlds: (data, absolute sensors [W, 24], qpos [W, 200, nq])."""
         model = self.model
+        data_batch, actions = self._place((data_batch, actions))
         run = _grouped_vmap(lambda d, a: _time_point(model, d, a), self.world_group)
         program = self._program(f"physics_W{actions.shape[0]}", run, data_batch, actions)
         return program(data_batch, actions)
@@ -201,7 +225,8 @@ class HexapodSimulator:
             policy = lambda s, o, e: _policy(apply, params, s, start_state, o, e)
             return jax.vmap(policy)(states, omegas, noise)
 
-        args = (params, states, self.start_state, omegas, noise)
+        states, omegas, noise = self._place((states, omegas, noise))
+        args = (sharding.replicate(params, self.mesh), states, self.start_state, omegas, noise)
         return self._program(f"policy_W{states.shape[0]}", run, *args)(*args)
 
     def _relative(self, states: jax.Array) -> jax.Array:
@@ -334,3 +359,35 @@ class HexapodSimulator:
             "trajectory": trajectory,
             "qpos": qpos,
         }
+
+    def policy_actions(self, proposer_params: Params, states: jax.Array, omegas: jax.Array):
+        """Noise-free closed-loop actions [W, 36] from ABSOLUTE states [W, 24] (the proposer
+        sees xy relative to the rest state) at control points omegas [W, 2]."""
+        zeros = jnp.zeros((omegas.shape[0], C.ACTION_SIZE), jnp.float32)
+        return self._actions(proposer_params, states, omegas, zeros)
+
+    def continued_outcomes(
+        self, proposer_params: Params, data_batch: mjx.Data, omegas: jax.Array, steps: int
+    ) -> jax.Array:
+        """Each world's policy continued from its current data for ``steps`` time points.
+
+        Closed loop on the true state without noise, in the frame of the rest state (the
+        proposer sees xy relative to the start, as at later time points of a playout): the true
+        counterpart of ``hexapod_training.plan_omega`` with ``origin`` the rest state.
+
+        Args:
+          proposer_params: the proposer's parameters.
+          data_batch: W worlds' data (leaves [W, ...]), e.g. forked from a walk.
+          omegas: [W, 2] each world's control point.
+          steps: time points to run (>= 1).
+
+        Returns:
+          [W, 2] the final in-plane displacements from the rest state (physical units).
+        """
+        if steps < 1:
+            raise ValueError(f"steps must be >= 1, got {steps}")
+        states = jax.vmap(hexapod.sensors)(data_batch)
+        for _ in range(steps):
+            actions = self.policy_actions(proposer_params, states, omegas)
+            data_batch, states, _ = self._physics(data_batch, actions)
+        return data_batch.qpos[:, :2] - hexapod.body_xy(self.start_data)

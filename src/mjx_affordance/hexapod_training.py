@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from mjx_affordance import configs, grid, losses, networks, training
+from mjx_affordance import configs, grid, losses, networks, sharding, training
 from mjx_affordance.data import HexapodDataset
 from mjx_affordance.envs import hexapod
 from mjx_affordance.envs import hexapod_constants as HC
@@ -135,7 +135,8 @@ def imagine_grid(
     Args:
       model: the run's networks and grid.
       params: {'predictor', 'proposer'} params.
-      start: [24] the plan's start, relative to itself (xy = 0).
+      start: [24] the plan's start, relative to itself (xy = 0) or, for a policy continued
+        mid-walk, to the walk's start.
       horizon: T, time points (static).
 
     Returns:
@@ -223,6 +224,7 @@ def make_predictor_epoch(
         def body(i, carry):
             params, opt_state, totals = carry
             rows = jax.lax.dynamic_slice_in_dim(train_rows, i * batch, batch)
+            rows = sharding.constrain_batch(rows, "predictor_batch")  # split over devices, if any
             (_, metrics), grads = jax.value_and_grad(predictor_loss, argnums=1, has_aux=True)(
                 model,
                 params,
@@ -402,23 +404,38 @@ def plan_omega(
     target: jax.Array,
     steps_left,
     horizon: int | None = None,
+    origin: jax.Array | None = None,
 ) -> tuple[jax.Array, jax.Array]:
     """The control point whose imagined outcome reaches a target displacement (the affordance).
+
+    Two frames (``origin``):
+
+    - None (a fresh policy from here): the grid policies start at ``state`` as if at their first
+      time point (the proposer sees xy = 0) and ``target`` is the displacement wanted from the
+      current position.
+    - the walk's start state: the grid policies CONTINUE from ``state`` in the frame they were
+      trained in (the proposer sees xy relative to ``origin``, as at later time points of a
+      training rollout) and ``target`` is the displacement wanted from ``origin``.
 
     Args:
       model: the run's networks and grid.
       params: {'predictor', 'proposer'} params.
-      state: [24] the current state; its xy is taken relative to itself (a no-op if already 0).
-      target: [2] the displacement wanted from the current position (physical units).
+      state: [24] the current state (absolute, or relative to ``origin``).
+      target: [2] the wanted displacement (physical units), from the current position or, with
+        ``origin``, from the origin.
       steps_left: time points of the plan (static, unless ``horizon`` is given).
       horizon: if given (static, >= steps_left), the grid is imagined over ``horizon`` time points
         and read at ``steps_left``, which may then be traced: one program for every steps_left.
+      origin: [24] None, or the state the frame and the target are measured from.
 
     Returns:
-      (omega [2], predicted_grid [G, 2] the grid's imagined displacements after steps_left).
+      (omega [2], predicted_grid [G, 2] the grid's imagined displacements after steps_left, from
+      the current position or, with ``origin``, from the origin).
     """
-    state = hexapod.relative_sensors(state, state)
+    origin = state if origin is None else origin
+    state = hexapod.relative_sensors(state, origin)
     _, means, _ = imagine_grid(model, params, state, steps_left if horizon is None else horizon)
-    predicted = displacement(jnp.take(means, steps_left - 1, axis=1), state)
+    zero = hexapod.relative_sensors(origin, origin)
+    predicted = displacement(jnp.take(means, steps_left - 1, axis=1), zero)
     omega = grid.omega_for_target(predicted, target, model.side, symmetric=model.symmetric)
     return omega, predicted

@@ -11,6 +11,11 @@ Reacher stages (each ends with a checkpoint):
   1..cycles    collect ``proposer_samples_per_cycle`` proposer actions + noise, train both again
   cycles + 1   train a fresh predictor on the whole dataset (paper: "from scratch"), then the
                proposer on it
+
+Several devices (``sharding``; all local devices by default): each collection chunk's worlds,
+each predictor minibatch of rows and each proposer step's batch of scenes are split over the
+devices; parameters, optimizer states and the dataset are replicated, so every gradient is an
+all-reduce. The three batch sizes must divide by the device count (checked before compiling).
 """
 
 import dataclasses
@@ -23,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm import tqdm
 
-from mjx_affordance import checkpoint, configs, data, training
+from mjx_affordance import checkpoint, configs, data, sharding, training
 
 _PROPOSER_CHUNK = 100  # proposer steps per compiled call (one progress update each)
 
@@ -190,7 +195,10 @@ def proposer_actions(model, config, params, images, key):
     return jax.vmap(one)(images, points, noise)
 
 
-def _compile(config: configs.ReacherConfig, model: training.ReacherModel, state, opt) -> _Compiled:
+def _compile(
+    config: configs.ReacherConfig, model: training.ReacherModel, state, opt, mesh=None
+) -> _Compiled:
+    """Compiles the run's programs for the shardings they will see (``mesh``: module docstring)."""
     batch = config.collect_batch
     predictor_opt, proposer_opt = opt
     epoch = training.make_predictor_epoch(
@@ -201,8 +209,8 @@ def _compile(config: configs.ReacherConfig, model: training.ReacherModel, state,
     key = jax.random.key(0)
     dataset = state["dataset"]
     params = state["params"]
-    order = jnp.zeros(dataset.capacity, jnp.int32)
-    images = jnp.zeros((batch,) + dataset.images.shape[1:])
+    order = sharding.replicate(jnp.zeros(dataset.capacity, jnp.int32), mesh)
+    images = sharding.shard_batch(jnp.zeros((batch,) + dataset.images.shape[1:]), mesh)
     seconds = {}
     compiled = {}
     for name, fn, args in [
@@ -217,9 +225,10 @@ def _compile(config: configs.ReacherConfig, model: training.ReacherModel, state,
          (params["proposer"], state["proposer_opt"], params["predictor"], dataset, key)),
     ]:  # fmt: skip
         start = time.perf_counter()
-        compiled[name] = jax.jit(fn).lower(*args).compile()
+        with sharding.use(mesh):  # constrain_batch in the epoch and the steps splits their rows
+            compiled[name] = jax.jit(fn).lower(*args).compile()
         seconds[name] = time.perf_counter() - start
-    sim = data.make_reacher_simulator(config, batch)
+    sim = data.make_reacher_simulator(config, batch, mesh)
     return _Compiled(sim=sim, **compiled, seconds=seconds)
 
 
@@ -235,8 +244,11 @@ def initial_state(config: configs.ReacherConfig, model: training.ReacherModel, o
     }
 
 
-def _collect(compiled: _Compiled, key, n: int, dataset, stage: int, params=None):
-    """Adds ``n`` samples in new random scenes: random actions, or the proposer's plus noise."""
+def _collect(compiled: _Compiled, key, n: int, dataset, stage: int, params=None, mesh=None):
+    """Adds ``n`` samples in new random scenes: random actions, or the proposer's plus noise.
+
+    With a ``mesh``, the worlds are split over its devices and the rows replicated for the dataset.
+    """
     done = 0
     while done < n:
         scene_key, act_key = jax.random.split(jax.random.fold_in(key, done))
@@ -251,7 +263,8 @@ def _collect(compiled: _Compiled, key, n: int, dataset, stage: int, params=None)
             {"physics outcome": outcomes}, stage, "collection", f", samples from {done}"
         )
         take = min(n - done, actions.shape[0])
-        dataset = data.add(dataset, images[:take], actions[:take], outcomes[:take])
+        rows = sharding.replicate((images[:take], actions[:take], outcomes[:take]), mesh)
+        dataset = data.add(dataset, *rows)
         done += take
     jax.block_until_ready(dataset.size)
     return dataset
@@ -302,18 +315,24 @@ def _train_proposer(config, compiled, state, key, progress, stage: int = -1) -> 
 class ReacherExperiment:
     """The reacher's Algorithm 1 (module docstring) for :func:`run`."""
 
-    def __init__(self, config: configs.ReacherConfig):
+    def __init__(self, config: configs.ReacherConfig, mesh: jax.sharding.Mesh | None = None):
+        """``mesh``: the devices to split batches over; default all local devices."""
         self.config = config.validate()
+        self.mesh = sharding.make_mesh() if mesh is None else mesh
+        sharding.check_divisible(
+            self.mesh, collect_batch=config.collect_batch, predictor_batch=config.predictor_batch,
+            proposer_batch=config.proposer_batch,
+        )  # fmt: skip
         self.model = training.make_reacher_model(config)
         self.opt = training.make_optimizers(config)
         self.max_stages = config.cycles + 2
         self.compiled = None
 
     def initial_state(self) -> dict:
-        return initial_state(self.config, self.model, self.opt)
+        return sharding.replicate(initial_state(self.config, self.model, self.opt), self.mesh)
 
     def compile(self, state: dict) -> dict:
-        self.compiled = _compile(self.config, self.model, state, self.opt)
+        self.compiled = _compile(self.config, self.model, state, self.opt, self.mesh)
         return self.compiled.seconds
 
     def finished(self, history: list[dict]) -> bool:
@@ -326,12 +345,13 @@ class ReacherExperiment:
         sim_compile_before = sum(compiled.sim.compile_seconds.values())
         if stage == 0:
             state["dataset"] = _collect(
-                compiled, jax.random.fold_in(key, 1), config.random_samples, state["dataset"], stage
-            )
+                compiled, jax.random.fold_in(key, 1), config.random_samples, state["dataset"],
+                stage, mesh=self.mesh,
+            )  # fmt: skip
         elif stage <= config.cycles:
             state["dataset"] = _collect(
                 compiled, jax.random.fold_in(key, 1), config.proposer_samples_per_cycle,
-                state["dataset"], stage, state["params"],
+                state["dataset"], stage, state["params"], self.mesh,
             )  # fmt: skip
         else:  # final: a fresh predictor on the whole dataset
             fresh = self.initial_state()
@@ -375,13 +395,13 @@ def train_reacher(
     )  # fmt: skip
 
 
-def make_experiment(config) -> Experiment:
-    """The experiment of a config of either robot."""
+def make_experiment(config, mesh: jax.sharding.Mesh | None = None) -> Experiment:
+    """The experiment of a config of either robot (``mesh``: default all local devices)."""
     if config.robot == "hexapod":
         from mjx_affordance import hexapod_pipeline
 
-        return hexapod_pipeline.HexapodExperiment(config)
-    return ReacherExperiment(config)
+        return hexapod_pipeline.HexapodExperiment(config, mesh)
+    return ReacherExperiment(config, mesh)
 
 
 def train(config, out: pathlib.Path, **kwargs) -> dict:
@@ -390,13 +410,17 @@ def train(config, out: pathlib.Path, **kwargs) -> dict:
 
 
 def load_run(out: pathlib.Path) -> tuple[object, Experiment, dict]:
-    """The config, experiment and latest checkpointed state of a run directory (either robot)."""
+    """The config, experiment and latest checkpointed state of a run directory (either robot).
+
+    On ONE device (the first local one), whatever the devices the run was trained on: evaluation
+    is not split, and the batch sizes need not divide by this machine's device count.
+    """
     out = pathlib.Path(out)
     config_path = out / checkpoint.CONFIG_NAME
     if not config_path.exists():
         raise FileNotFoundError(f"{out} holds no run (no {checkpoint.CONFIG_NAME})")
     config = configs.config_from_json(config_path.read_text())
-    experiment = make_experiment(config)
+    experiment = make_experiment(config, sharding.make_mesh(jax.local_devices()[:1]))
     mngr = checkpoint.manager(out, config.checkpoint_keep)
     step = mngr.latest_step()
     if step is None:

@@ -10,7 +10,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from mjx_affordance import configs, losses, networks
+from mjx_affordance import configs, losses, networks, sharding
 from mjx_affordance.data import ReacherDataset
 
 Params = Any
@@ -138,6 +138,7 @@ def make_predictor_epoch(model: ReacherModel, optimizer, batch: int, test_size: 
         def body(i, carry):
             params, opt_state, total = carry
             rows = jax.lax.dynamic_slice_in_dim(train_rows, i * batch, batch)
+            rows = sharding.constrain_batch(rows, "predictor_batch")  # split over devices, if any
             loss, grads = jax.value_and_grad(predictor_loss, argnums=1)(
                 model,
                 params,
@@ -213,6 +214,7 @@ def make_proposer_steps(model: ReacherModel, optimizer, config, n_steps: int) ->
     def step(carry, key):
         params, opt_state, predictor_params, dataset = carry
         rows = jax.random.randint(key, (config.proposer_batch,), 0, dataset.size)
+        rows = sharding.constrain_batch(rows, "proposer_batch")  # split over devices, if any
         (loss, metrics), grads = jax.value_and_grad(proposer_loss, argnums=1, has_aux=True)(
             model, params, predictor_params, dataset.images[rows], config
         )
