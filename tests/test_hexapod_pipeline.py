@@ -106,7 +106,7 @@ def test_walk_replan_modes_and_the_true_planner(full_run):
     out, _ = full_run
     config, experiment, state = pipeline.load_run(out)
     model, params = experiment.model, state["params"]
-    sim = hexapod_sim.HexapodSimulator(config, model.nets.proposer.apply, model.grid)
+    sim = hexapod_sim.make_simulator(config, model.nets.proposer.apply, model.grid)
     targets = np.array([[0.4, -0.3], [-0.2, 0.5]], np.float32)[: config.walk_targets]
     walks = {
         "continue": control.walk_to_targets(config, model, params, sim, targets),

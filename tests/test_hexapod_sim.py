@@ -207,3 +207,52 @@ def test_figure_and_video_files(outcomes, tmp_path):
         path = viz.hexapod_gaits_video(qpos, tmp_path / "gaits.mp4", renderer="matplotlib")
     assert path.suffix == (".gif" if viz._ffmpeg_path() is None else ".mp4")
     assert path.stat().st_size > 100
+
+
+@pytest.fixture(scope="module")
+def c_sim(proposer):
+    control_grid = grid.make_control_grid(CONFIG.grid_side)
+    return hexapod_sim.MujocoHexapodSimulator(CONFIG, proposer[0], control_grid, batch=G)
+
+
+def test_c_mujoco_backend_agrees_with_mjx(sim, c_sim, proposer, random_playouts, outcomes):
+    # The rest state settles to the same pose, and the same playouts walk the same paths.
+    np.testing.assert_allclose(c_sim.start_state, sim.start_state, atol=1e-4)
+    starts, actions, states = random_playouts
+    c_starts, c_actions, c_states = c_sim.random_playouts(jax.random.key(1))
+    np.testing.assert_array_equal(c_actions, actions)
+    np.testing.assert_allclose(c_starts, starts, atol=1e-4)
+    # Contacts make single worlds branch apart (float64 C against float32 MJX): most worlds
+    # agree closely, a few less (measured: 8 of 9 to 1e-4 after one time point, one to 0.13).
+    first = np.max(np.abs(np.asarray(c_states[:, 0]) - np.asarray(states[:, 0])), axis=-1)
+    assert np.median(first) < 1e-3 and np.max(first) < 0.5, first
+    final = np.linalg.norm(np.asarray(c_states[:, -1, :2] - states[:, -1, :2]), axis=-1) / 0.1
+    assert np.median(final) < 0.05, final  # physical units, after 3 time points
+    c_outcomes = c_sim.grid_outcomes(proposer[1], CONFIG.horizon)
+    grid_error = np.linalg.norm(c_outcomes["displacement"] - outcomes["displacement"], axis=-1)
+    assert np.median(grid_error) < 0.05, grid_error
+    assert c_outcomes["qpos"].shape == outcomes["qpos"].shape
+    # Forks and continuations: G copies of the rest state continue the grid's policies.
+    rest = c_sim.fork(c_sim.start_batch(1), G)
+    continued = c_sim.continued_outcomes(proposer[1], rest, c_sim.grid, CONFIG.horizon)
+    np.testing.assert_allclose(continued, c_outcomes["displacement"], atol=1e-5)
+
+
+def test_unstable_c_hexapod_world_gives_nan(proposer):
+    c_sim = hexapod_sim.MujocoHexapodSimulator(CONFIG, proposer[0], grid.make_control_grid(2))
+    worlds = c_sim.start_batch(2)
+    worlds[1, 1 + c_sim.mj_model.nq :] = 1e12  # absurd velocities: C MuJoCo resets the world
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        _, states = c_sim.step(worlds, np.zeros((2, C.ACTION_SIZE), np.float32))
+    assert np.all(np.isfinite(states[0])) and np.all(np.isnan(states[1]))
+
+
+def test_hexapod_backend_selection(proposer):
+    tiny = configs.hexapod_config("tiny")
+    assert tiny.sim_backend == "auto"
+    control_grid = grid.make_control_grid(2)
+    made = hexapod_sim.make_simulator(tiny, proposer[0], control_grid)
+    assert type(made) is hexapod_sim.MujocoHexapodSimulator and made.backend == "mujoco"
+    with pytest.raises(ValueError, match="sim_backend must be one of"):
+        configs.hexapod_config("tiny", sim_backend="warp")

@@ -203,6 +203,9 @@ class HexapodConfig:
     # noise explores around the grid).
     proposer_noise: float = 0.025
     collect_batch: int = 1000  # worlds per MJX call
+    # Physics (hexapod_sim.make_simulator): "mjx", "mujoco" (C MuJoCo's threaded rollout, float64;
+    # several times faster than MJX on a CPU, no physics compiles) or "auto" (mujoco on a CPU).
+    sim_backend: Literal["auto", "mjx", "mujoco"] = "auto"
     # Cycles (Algorithm 1): stop once the TRUE outcome grid agrees with the predicted one after the
     # proposer's training (median distance <= agreement_tolerance * the true grid's largest
     # displacement), after at least min_cycles; at most max_cycles (original: 5-10 by hand).
@@ -283,7 +286,8 @@ class HexapodConfig:
         for name, allowed in (("spread_objective", ("min", "softmin", "nn")),
                               ("nll_form", ("standard", "original")),
                               ("sigma_form", ("original", "mean_sigma")),
-                              ("walk_replan", ("continue", "restart"))):  # fmt: skip
+                              ("walk_replan", ("continue", "restart")),
+                              ("sim_backend", ("auto", "mjx", "mujoco"))):  # fmt: skip
             if getattr(self, name) not in allowed:
                 raise ValueError(
                     f"{name} must be one of {', '.join(allowed)}; got {getattr(self, name)!r}"

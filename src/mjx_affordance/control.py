@@ -81,7 +81,7 @@ def _invert_grids(outcomes: jax.Array, targets: jax.Array, side: int, symmetric:
 def _true_plan(model, params, sim, data, targets, steps_left: int) -> jax.Array:
     """Omegas [W, 2] by the inverse map of each world's TRUE grid: G forks per world."""
     n, g = targets.shape[0], model.grid.shape[0]
-    forks = jax.tree.map(lambda x: jnp.repeat(x, g, axis=0), data)
+    forks = sim.fork(data, g)
     omegas = jnp.tile(model.grid, (n, 1))
     outcomes = sim.continued_outcomes(params["proposer"], forks, omegas, steps_left)
     return _invert_grids(outcomes.reshape(n, g, 2), targets, model.side, model.symmetric)
@@ -126,7 +126,7 @@ def walk_to_targets(
     plan_all = jax.jit(jax.vmap(plan, in_axes=(None, 0, 0, 0, None)))
     n = targets.shape[0]
     data = sim.start_batch(n)
-    start = jax.vmap(hexapod.sensors)(data)
+    start = sim.sensors(data)
     state = start
     path, omegas = [np.zeros((n, 2))], []
     for t in range(config.horizon):

@@ -65,7 +65,7 @@ def _evaluate_hexapod(out: pathlib.Path, config, experiment, state) -> dict:
     from mjx_affordance import hexapod_sim
 
     model = experiment.model
-    sim = hexapod_sim.HexapodSimulator(config, model.nets.proposer.apply, model.grid)
+    sim = hexapod_sim.make_simulator(config, model.nets.proposer.apply, model.grid)
     start = time.perf_counter()
     values, arrays = metrics.evaluate_hexapod(config, model, state["params"], sim)
     eval_s = time.perf_counter() - start

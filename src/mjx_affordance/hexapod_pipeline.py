@@ -96,7 +96,7 @@ class HexapodExperiment:
     def compile(self, state: dict) -> dict:
         config, model = self.config, self.model
         predictor_opt, proposer_opt = self.opt
-        self.sim = hexapod_sim.HexapodSimulator(
+        self.sim = hexapod_sim.make_simulator(
             config, model.nets.proposer.apply, model.grid, mesh=self.mesh
         )
         epoch = hexapod_training.make_predictor_epoch(

@@ -31,13 +31,17 @@ points of a grid policy, W worlds of :meth:`HexapodSimulator.step`; actions [..,
 [.., 24].
 """
 
+import os
 import time
 from collections.abc import Callable
 from typing import Any
 
 import jax
 import jax.numpy as jnp
+import mujoco
+import numpy as np
 from mujoco import mjx
+from mujoco import rollout as mj_rollout
 
 from mjx_affordance import configs, sharding
 from mjx_affordance.envs import hexapod
@@ -173,25 +177,42 @@ class HexapodSimulator:
             raise ValueError(f"batch must be >= 1, got {self.batch}")
         sharding.check_divisible(mesh, batch=self.batch)
         self.mesh = mesh
+        self.compile_seconds: dict[str, float] = {}
+        self._compiled: dict[str, Any] = {}
+        self._init_physics()
+        self.start_state = self.sensors(self.start_batch(1))[0]
+        self.start_xy = self.body_xy(self.start_batch(1))[0]
+
+    def _init_physics(self) -> None:
+        """The MJX model and the settled rest state (``start_data``, one world)."""
         self.model = hexapod.make_model()
         # On the CPU, worlds are stepped in groups that avoid jaxlib's deadlocking parallel
         # LAPACK path (see _LAPACK_PARALLEL_FLOPS); accelerators batch all worlds at once.
         self.world_group = (
             _serial_lapack_worlds(self.model.nv) if jax.default_backend() == "cpu" else None
         )
-        self.compile_seconds: dict[str, float] = {}
-        self._compiled: dict[str, Any] = {}
         start = time.perf_counter()
         # The same program as tests/test_hexapod.py's: one persistent-cache entry for both.
         self.start_data = jax.block_until_ready(jax.jit(hexapod.settled_data)(self.model))
         self.compile_seconds["settle"] = time.perf_counter() - start
         # On every device, so that it mixes with the replicated parameters and split worlds.
-        self.start_data = sharding.replicate(self.start_data, mesh)
-        self.start_state = hexapod.sensors(self.start_data)
+        self.start_data = sharding.replicate(self.start_data, self.mesh)
 
     @property
     def num_grid_points(self) -> int:
         return self.grid.shape[0]
+
+    def sensors(self, data_batch: mjx.Data) -> jax.Array:
+        """Absolute sensors [W, 24] of W worlds' data."""
+        return jax.vmap(hexapod.sensors)(data_batch)
+
+    def body_xy(self, data_batch: mjx.Data) -> jax.Array:
+        """The body's in-plane positions [W, 2] of W worlds' data (physical units)."""
+        return data_batch.qpos[:, :2]
+
+    def fork(self, data_batch: mjx.Data, copies: int) -> mjx.Data:
+        """W worlds' data, each repeated ``copies`` times in a row: W * copies worlds."""
+        return jax.tree.map(lambda x: jnp.repeat(x, copies, axis=0), data_batch)
 
     def _program(self, name: str, fn, *args):
         """The compiled ``jax.jit(fn)`` for ``args``' shapes, cached under ``name``."""
@@ -351,7 +372,7 @@ class HexapodSimulator:
         noises = jnp.zeros((self.num_grid_points, horizon, C.ACTION_SIZE), jnp.float32)
         actions, states, qpos = self._closed_loop(proposer_params, self.grid, noises)
         qpos = qpos[:, trajectory_every - 1 :: trajectory_every]
-        trajectory = qpos[..., :2] - hexapod.body_xy(self.start_data)
+        trajectory = qpos[..., :2] - self.start_xy
         return {
             "displacement": trajectory[:, -1],
             "states": states,
@@ -386,8 +407,119 @@ class HexapodSimulator:
         """
         if steps < 1:
             raise ValueError(f"steps must be >= 1, got {steps}")
-        states = jax.vmap(hexapod.sensors)(data_batch)
+        states = self.sensors(data_batch)
         for _ in range(steps):
             actions = self.policy_actions(proposer_params, states, omegas)
             data_batch, states, _ = self._physics(data_batch, actions)
-        return data_batch.qpos[:, :2] - hexapod.body_xy(self.start_data)
+        return self.body_xy(data_batch) - self.start_xy
+
+
+# Worlds per rollout call: bounds the host buffers (about 80 kB a world: 200 substeps of states
+# and controls) however many worlds a call has.
+_MAX_ROLLOUT_WORLDS = 1024
+_STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS  # time, qpos, qvel (the hexapod has no act)
+
+
+class MujocoHexapodSimulator(HexapodSimulator):
+    """:class:`HexapodSimulator` with its physics in C MuJoCo (``mujoco.rollout``, float64).
+
+    The same MJCF, the same clock gait and the same programs' outputs; a world's data is its
+    full physics state, a float64 row [nstate] = (time, qpos, qvel) (``mjSTATE_FULLPHYSICS``), so
+    a batch is an array [W, nstate]. The rest state is settled in C MuJoCo as in MJX
+    (``hexapod.settled_data``: dropped from the spawn height, 400 steps with zero targets). The
+    actuators' force limits are MuJoCo's own (MJX steps them with
+    ``physics.step_force_limited``, which agrees: tests/test_hexapod.py). The constraint solver's
+    warm start is not carried from one time point to the next (``mujoco.rollout`` does not return
+    it); MJX carries it. The proposer's closed-loop actions are the same JAX program as in MJX.
+
+    On a CPU this is several times faster than MJX and compiles no physics (the default there,
+    ``sim_backend = "auto"``); on a GPU MJX is faster (benchmarks/RESULTS.md).
+
+    A world that C MuJoCo reset (its instability auto-reset, which MJX does not have) gets NaN
+    sensors, so that it fails the pipeline's finiteness check as an MJX blow-up does.
+    """
+
+    backend = "mujoco"
+
+    def __init__(self, *args, nthread: int | None = None, **kwargs):
+        self.nthread = nthread if nthread is not None else max(1, os.cpu_count() or 1)
+        super().__init__(*args, **kwargs)
+
+    def _init_physics(self) -> None:
+        self.mj_model = hexapod.load_mj_model()
+        self.model = None
+        self.world_group = None
+        self._pool = mj_rollout.Rollout(nthread=self.nthread)
+        self._datas = [mujoco.MjData(self.mj_model) for _ in range(self.nthread)]
+        self._dt = self.mj_model.opt.timestep
+        nq = self.mj_model.nq
+        self._qpos = slice(1, 1 + nq)
+        phase = 2.0 * np.pi * np.arange(C.N_SUBSTEPS) * self._dt / C.CLOCK_PERIOD
+        self._cos, self._sin = np.cos(phase)[:, None], np.sin(phase)[:, None]
+        start = time.perf_counter()
+        data = mujoco.MjData(self.mj_model)  # qpos0: body at SPAWN_HEIGHT, upright, joints at 0
+        data.ctrl[:] = 0.0
+        for _ in range(C.N_SETTLE_STEPS):
+            mujoco.mj_step(self.mj_model, data)
+        self.start_data = np.empty(mujoco.mj_stateSize(self.mj_model, _STATE_SPEC))
+        mujoco.mj_getState(self.mj_model, data, self.start_data, _STATE_SPEC)
+        self.compile_seconds["settle"] = time.perf_counter() - start
+
+    def sensors(self, data_batch) -> jax.Array:
+        qpos = jnp.asarray(np.asarray(data_batch)[:, self._qpos], jnp.float32)
+        return jax.vmap(hexapod.sensors_from_qpos)(qpos)
+
+    def body_xy(self, data_batch) -> jax.Array:
+        return jnp.asarray(np.asarray(data_batch)[:, self._qpos][:, :2], jnp.float32)
+
+    def start_batch(self, n: int) -> np.ndarray:
+        return np.broadcast_to(self.start_data, (n, self.start_data.shape[0])).copy()
+
+    def fork(self, data_batch, copies: int) -> np.ndarray:
+        return np.repeat(np.asarray(data_batch), copies, axis=0)
+
+    def _physics(self, data_batch, actions):
+        """One time point of W worlds in C MuJoCo: (states [W, nstate], absolute sensors
+        [W, 24], qpos [W, 200, nq])."""
+        states = np.asarray(data_batch, np.float64)
+        actions = np.asarray(actions, np.float64)
+        n, nq = states.shape[0], self.mj_model.nq
+        end = np.empty_like(states)
+        qpos = np.empty((n, C.N_SUBSTEPS, nq), np.float32)
+        for first in range(0, n, _MAX_ROLLOUT_WORLDS):
+            rows = slice(first, min(n, first + _MAX_ROLLOUT_WORLDS))
+            a = actions[rows]
+            control = (
+                self._cos[None] * a[:, None, : C.NUM_JOINTS]
+                + self._sin[None] * a[:, None, C.NUM_JOINTS :]
+            )  # [w, 200, 18]: hexapod.clock_targets per world
+            out, _ = self._pool.rollout(
+                [self.mj_model] * a.shape[0],
+                self._datas,
+                states[rows],
+                control,
+                nstep=C.N_SUBSTEPS,
+            )
+            end[rows] = out[:, -1]
+            qpos[rows] = out[:, :, self._qpos]
+        # mj_resetData sets time to 0, so a reset world ends at least one step early.
+        reset = np.abs(end[:, 0] - (states[:, 0] + C.N_SUBSTEPS * self._dt)) > 0.5 * self._dt
+        sensors = np.array(self.sensors(end))
+        sensors[reset] = np.nan
+        return end, jnp.asarray(sensors), jnp.asarray(qpos)
+
+
+def make_simulator(
+    config: configs.HexapodConfig,
+    proposer_apply: ProposerApply,
+    grid: jax.Array,
+    batch: int | None = None,
+    mesh: jax.sharding.Mesh | None = None,
+) -> HexapodSimulator:
+    """The hexapod simulator of ``config.sim_backend`` ("auto": C MuJoCo on a CPU, else MJX)."""
+    from mjx_affordance import data  # the reacher's backend rule, shared
+
+    cls = {"mjx": HexapodSimulator, "mujoco": MujocoHexapodSimulator}[
+        data.resolve_sim_backend(config.sim_backend)
+    ]
+    return cls(config, proposer_apply, grid, batch=batch, mesh=mesh)

@@ -126,7 +126,11 @@ def sensors(data: mjx.Data) -> jax.Array:
 
     MuJoCo quaternions are (w, x, y, z); pybullet's were (x, y, z, w): both drop w.
     """
-    qpos = data.qpos
+    return sensors_from_qpos(data.qpos)
+
+
+def sensors_from_qpos(qpos: jax.Array) -> jax.Array:
+    """:func:`sensors` of one world's qpos [nq] (any backend's)."""
     return jnp.concatenate(
         [
             C.POSITION_SCALE * qpos[_XYZ],
