@@ -31,15 +31,16 @@ CACHE = str(pathlib.Path.home() / ".cache/mjx_affordance/jax-tests")
 # G = 9 grid points do not (its grid policies run replicated). Tracing an MJX program costs
 # seconds (the reacher's MJX outcomes ~15 s), so the reacher takes its outcomes from C MuJoCo
 # (the CPU default; its MJX images go through the same split chunks as MJX outcomes would) and
-# the hexapod's playouts are 2 time points. The hexapod's batch sizes are the tiny preset's, so
-# its 1-device physics program is one that other tests leave in the persistent compilation cache.
+# the hexapod's playouts are 2 time points of C MuJoCo (the CPU default; its closed-loop actions
+# go through the same placement as the MJX physics).
 _PROPOSER_STEPS = 5
 _REACHER = dict(
     sim_backend="mujoco", random_samples=100, collect_batch=100, test_size=20, predictor_batch=20,
     predictor_epochs=2, proposer_steps=_PROPOSER_STEPS, proposer_batch=8,
 )  # fmt: skip
 _HEXAPOD = dict(
-    horizon=2, playout_length=2, random_playouts=20, collect_batch=20, test_size=4,
+    sim_backend="mujoco", horizon=2, playout_length=2, random_playouts=20, collect_batch=20,
+    test_size=4,
     predictor_batch=4, predictor_epochs_first=2, proposer_steps=_PROPOSER_STEPS,
 )  # fmt: skip
 
@@ -122,11 +123,14 @@ _SCRIPT = textwrap.dedent(
             arrays[f"hexapod{n}/param{i}"] = np.asarray(leaf)
         if n == 2:
             sim, batch = hexapod.sim, hexapod.config.collect_batch
-            physics = sim._compiled[f"physics_W{batch}"]  # the playouts' program, as compiled
-            proposer, zeros = state["params"]["proposer"], np.zeros((9, 36), np.float32)
-            grid_actions = sim._actions(proposer, zeros[:, :24], sim.grid, zeros)
+            # The closed-loop actions of a playout batch (B = 20 worlds) and of the G = 9 grid:
+            # HexapodSimulator._place puts every program's worlds, the MJX physics' too (not
+            # compiled here: its C MuJoCo stand-in runs on the host).
+            proposer, zeros = state["params"]["proposer"], np.zeros((batch, 36), np.float32)
+            playout_actions = sim._actions(proposer, zeros[:, :24], zeros[:, :2], zeros)
+            grid_actions = sim._actions(proposer, zeros[:9, :24], sim.grid, zeros[:9])
             report["hexapod"] = {
-                "playout_states": spans(physics.output_shardings[1]),
+                "playout_states": spans(playout_actions),
                 "grid_actions": spans(grid_actions),  # the G = 9 grid policies: replicated
                 "param": spans(jax.tree.leaves(state["params"])[0]),
                 "epoch_all_reduce": "all-reduce" in hexapod.compiled["predictor_epoch"].as_text(),
