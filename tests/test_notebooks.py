@@ -11,7 +11,15 @@ from nbclient import NotebookClient
 NOTEBOOKS = pathlib.Path(__file__).resolve().parents[1] / "notebooks"
 
 
-@pytest.mark.parametrize("name", ["01_reacher.ipynb", "02_hexapod.ipynb"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "01_reacher.ipynb",
+        "02_hexapod.ipynb",
+        "03_learned_vs_true.ipynb",
+        "04_rl_on_affordances.ipynb",
+    ],
+)
 def test_notebook_executes(name, tmp_path, monkeypatch):
     monkeypatch.setenv("MJX_AFFORDANCE_NOTEBOOK_PRESET", "tiny")
     monkeypatch.setenv("MJX_AFFORDANCE_NOTEBOOK_OUT", str(tmp_path / "run"))

@@ -1,0 +1,78 @@
+"""PPO throughput of the RL tasks (``mjx_affordance.rl``): env and physics steps per second.
+
+For each robot and action space, brax PPO runs two epochs of ``--training-steps`` training steps
+each (``num_evals = 3``: before, between and after them) with the preset's batch sizes, on the
+default device, with a random proposer of the paper networks' sizes (``rl.untrained_proposer``:
+throughput does not depend on the weights). It reports the wall-clock of the whole run (compiling
+included), the time to build the task bank, and PPO's own env steps/s of the second epoch
+(compiled by then) with the physics steps/s they imply. Use it to size ``num_timesteps`` for a
+device-time budget:
+
+    device seconds ~ compile + num_timesteps / env_steps_per_s (+ evaluations) per seed
+
+Example (repository root, on the GPU machine):
+
+    python3 benchmarks/rl_throughput.py --robots reacher hexapod --out rl_throughput.json
+"""
+
+import argparse
+import json
+import time
+
+from mjx_affordance import platform
+
+
+def measure(robot: str, spaces, preset: str, training_steps: int, overrides: dict) -> list[dict]:
+    from mjx_affordance import rl
+
+    config = rl.rl_config(robot, preset, num_seeds=1, num_evals=3, **overrides)
+    per_step = config.batch_size * config.num_minibatches * config.unroll_length
+    config = rl.rl_config(
+        robot, preset, num_seeds=1, num_evals=3, num_timesteps=2 * training_steps * per_step,
+        **overrides,
+    )  # fmt: skip
+    proposer = rl.untrained_proposer(robot, preset)
+    start = time.perf_counter()
+    task = rl.make_task(config, proposer)
+    task_s = time.perf_counter() - start
+    rows = []
+    for space in spaces:
+        envs = rl.make_envs(config, task, space, proposer)
+        run = rl.train_seed(config, *envs, seed=0)
+        rows.append({
+            "robot": robot, "action_space": space, "preset": preset, "overrides": overrides,
+            "num_envs": config.num_envs, "env_steps_per_training_step": per_step,
+            "env_steps": run["env_steps"][-1], "task_bank_s": task_s,
+            "wall_clock_s": run["wall_clock_s"], "env_steps_per_s": run["env_steps_per_s"],
+            "physics_steps_per_s": run["env_steps_per_s"] * config.physics_steps_per_env_step,
+            "sim_backend": task.physics.backend,
+        })  # fmt: skip
+        print(json.dumps(rows[-1]), flush=True)
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--robots", nargs="+", default=["reacher", "hexapod"])
+    parser.add_argument("--spaces", nargs="+", default=["raw", "affordance"])
+    parser.add_argument("--preset", default="paper")
+    parser.add_argument("--training-steps", type=int, default=4)
+    parser.add_argument("--set", nargs="*", default=[], help="RLConfig overrides FIELD=VALUE")
+    parser.add_argument("--out", default="rl_throughput.json")
+    args = parser.parse_args()
+    platform.configure()
+    import jax
+
+    from mjx_affordance import rl, rl_results
+
+    overrides = rl.parse_overrides(tuple(args.set))
+    rows = []
+    for robot in args.robots:
+        rows += measure(robot, args.spaces, args.preset, args.training_steps, overrides)
+        result = {"device": jax.devices()[0].device_kind, "versions": rl_results.versions()}
+        with open(args.out, "w") as f:
+            json.dump({**result, "rows": rows}, f, indent=2)
+
+
+if __name__ == "__main__":
+    main()

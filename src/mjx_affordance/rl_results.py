@@ -1,0 +1,154 @@
+"""What ``mjx-affordance rl`` writes: history.json, metrics.json, the learning curves, a table.
+
+history.json: {action space: [one run per seed: {"seed", "env_steps", "physics_steps",
+"success_rate", "return", "return_std", "final_distance" (lists over the evaluation points),
+"wall_clock_s", "env_steps_per_s"}]}. metrics.json: the task and machine, and per action space
+the summary of :func:`summarise` (keys documented in the README).
+"""
+
+import importlib.metadata
+import json
+import pathlib
+import shutil
+
+import numpy as np
+
+NAMES = ("config.json", "history.json", "metrics.json", "learning_curves.png")
+# Fields a resumed run may change: it adds action spaces or seeds to the same experiment.
+_RESUMABLE = ("action_spaces", "num_seeds")
+
+
+def check_out(out: pathlib.Path, config, *, resume: bool, overwrite: bool) -> None:
+    """Checks, before anything runs, that ``out`` may take this run's results.
+
+    Raises:
+      FileExistsError: ``out`` holds RL results and neither ``resume`` nor ``overwrite`` is set.
+      ValueError: ``resume`` with another experiment than the saved one (fields other than
+        action_spaces and num_seeds differ; the message names them).
+    """
+    saved = pathlib.Path(out) / "config.json"
+    if not saved.exists() or overwrite:
+        return
+    if not resume:
+        raise FileExistsError(
+            f"{out} already holds RL results; pass --resume to add to them or --overwrite"
+        )
+    old, new = json.loads(saved.read_text()), json.loads(config.to_json())
+    keys = (old.keys() | new.keys()) - set(_RESUMABLE)
+    differ = sorted(k for k in keys if old.get(k) != new.get(k))
+    if differ:
+        raise ValueError(f"{out} holds RL results of another configuration ({differ} differ)")
+
+
+def prepare_out(out: pathlib.Path, config, *, resume: bool, overwrite: bool) -> dict:
+    """Creates ``out`` (:func:`check_out` first) and returns the history to continue: the
+    saved one with ``resume``, else {} (``overwrite`` deletes the old results)."""
+    check_out(out, config, resume=resume, overwrite=overwrite)
+    out = pathlib.Path(out)
+    if overwrite:
+        for name in NAMES:
+            (out / name).unlink(missing_ok=True)
+    history_path = out / "history.json"
+    history = json.loads(history_path.read_text()) if resume and history_path.exists() else {}
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.json").write_text(config.to_json())
+    return history
+
+
+def write_history(out: pathlib.Path, history: dict) -> None:
+    """history.json, through a temporary file (a killed run keeps the last complete one)."""
+    tmp = pathlib.Path(out) / "history.json.tmp"
+    tmp.write_text(json.dumps(history, indent=1))
+    shutil.move(tmp, pathlib.Path(out) / "history.json")
+
+
+def _std(values) -> float:
+    """Standard deviation over seeds (ddof = 1; 0 for a single seed)."""
+    return float(np.std(values, ddof=1)) if len(values) > 1 else 0.0
+
+
+def _first_reaching(steps, success, target: float):
+    """The first entry of ``steps`` whose success rate is >= target, or None."""
+    hits = [s for s, rate in zip(steps, success, strict=True) if rate >= target]
+    return int(hits[0]) if hits else None
+
+
+def _mean_or_none(values):
+    values = [v for v in values if v is not None]
+    return float(np.mean(values)) if values else None
+
+
+def summarise(runs: list[dict], target: float) -> dict:
+    """metrics.json's entry of one action space from its seeds' runs (``rl.train_seed``)."""
+    final_success = [r["success_rate"][-1] for r in runs]
+    final_return = [r["return"][-1] for r in runs]
+    mean_curve = np.mean([r["success_rate"] for r in runs], axis=0)
+    return {
+        "seeds": [r["seed"] for r in runs],
+        "final_success_rate_mean": float(np.mean(final_success)),
+        "final_success_rate_std": _std(final_success),
+        "final_success_rate_per_seed": final_success,
+        "final_return_mean": float(np.mean(final_return)),
+        "final_return_std": _std(final_return),
+        "final_distance_mean": float(np.mean([r["final_distance"][-1] for r in runs])),
+        "env_steps": runs[0]["env_steps"][-1],
+        "physics_steps": runs[0]["physics_steps"][-1],
+        # On the mean curve over seeds (every seed evaluates at the same steps).
+        "physics_steps_to_target": _first_reaching(runs[0]["physics_steps"], mean_curve, target),
+        "physics_steps_to_target_per_seed": [
+            _first_reaching(r["physics_steps"], r["success_rate"], target) for r in runs
+        ],
+        "wall_clock_s_mean": float(np.mean([r["wall_clock_s"] for r in runs])),
+        "wall_clock_s_per_seed": [r["wall_clock_s"] for r in runs],
+        "env_steps_per_s_mean": _mean_or_none([r["env_steps_per_s"] for r in runs]),
+    }
+
+
+def versions() -> dict:
+    """Versions of the packages that shape the numbers."""
+    names = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "brax", "flax", "optax")
+    return {n: importlib.metadata.version(n) for n in names}
+
+
+def plot_learning_curves(history: dict, path: pathlib.Path, target: float) -> pathlib.Path:
+    """Success rate and return against physics steps, mean and range over seeds per action space."""
+    from matplotlib.figure import Figure  # no pyplot: no backend or global state is touched
+
+    fig = Figure(figsize=(10, 3.8))
+    axes = fig.subplots(1, 2)
+    for (space, runs), colour in zip(history.items(), ("tab:grey", "tab:blue"), strict=False):
+        steps = np.asarray(runs[0]["physics_steps"], float)
+        for ax, key in zip(axes, ("success_rate", "return"), strict=True):
+            values = np.asarray([r[key] for r in runs])
+            ax.plot(steps, values.mean(0), color=colour, label=f"{space} ({len(runs)} seeds)")
+            ax.fill_between(steps, values.min(0), values.max(0), color=colour, alpha=0.2)
+    axes[0].axhline(target, color="k", linestyle=":", linewidth=1, label=f"target {target:g}")
+    for ax, label in zip(axes, ("success rate", "return"), strict=True):
+        ax.set_xlabel("physics steps")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylim(-0.02, 1.02)
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    return path
+
+
+def table(metrics: dict) -> str:
+    """A Markdown table of metrics.json: one row per action space, mean +- std over seeds."""
+    target = metrics["target_success_rate"]
+    lines = [
+        f"| action space | seeds | final success rate | final return | final distance | "
+        f"physics steps | physics steps to {target:g} success | wall-clock s |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for space, m in metrics["action_spaces"].items():
+        to_target = m["physics_steps_to_target"]
+        lines.append(
+            f"| {space} | {len(m['seeds'])} | {m['final_success_rate_mean']:.3f} +- "
+            f"{m['final_success_rate_std']:.3f} | {m['final_return_mean']:.3f} +- "
+            f"{m['final_return_std']:.3f} | {m['final_distance_mean']:.3f} | "
+            f"{m['physics_steps']:,} | {'not reached' if to_target is None else f'{to_target:,}'} "
+            f"| {m['wall_clock_s_mean']:.0f} |"
+        )
+    return "\n".join(lines)

@@ -1,0 +1,200 @@
+"""RL on the affordance space: config checks, the task envs as brax envs, a few PPO iterations.
+
+Physics runs in C MuJoCo through a host callback (the CPU's ``sim_backend="auto"``), so these
+programs compile no MJX physics; the PPO run shares its programs with
+notebooks/04_rl_on_affordances.ipynb (the same tiny config and untrained proposer), through the
+persistent compilation cache.
+"""
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjx_affordance import cli, rl, rl_envs, rl_results
+from mjx_affordance.envs import hexapod_constants as HC
+from mjx_affordance.envs import reacher_constants as RC
+
+
+@pytest.mark.parametrize(
+    ("robot", "field", "value"),
+    [
+        ("reacher", "num_envs", 0),
+        ("reacher", "goal_source", "disc"),  # a hexapod goal source
+        ("hexapod", "goal_source", "random_action"),
+        ("reacher", "success_radius", -0.5),
+        ("reacher", "discounting", 1.5),
+        ("reacher", "action_spaces", ("raw", "raw")),
+        ("reacher", "policy_hidden", (0,)),
+        ("reacher", "num_evals", 1),
+        ("hexapod", "observe_image", True),
+        ("reacher", "max_obstacles", 6),
+    ],
+)
+def test_config_names_the_bad_field(robot, field, value):
+    with pytest.raises(ValueError, match=field):
+        rl.rl_config(robot, "tiny", **{field: value})
+
+
+def test_config_checks_brax_batch_rule_and_presets():
+    with pytest.raises(ValueError, match="multiple of num_envs"):
+        rl.rl_config("hexapod", "tiny", num_envs=3)
+    with pytest.raises(ValueError, match="unknown preset"):
+        rl.rl_config("hexapod", "huge")
+    with pytest.raises(ValueError, match="unknown RLConfig fields"):
+        rl.rl_config("hexapod", "tiny", nope=1)
+    for robot in rl.ROBOTS:
+        for preset in rl.RL_PRESETS[robot]:
+            config = rl.rl_config(robot, preset)
+            assert config.robot == robot
+    assert rl.rl_config("hexapod").physics_steps_per_env_step == HC.N_SUBSTEPS == 200
+    assert rl.rl_config("reacher").physics_steps_per_env_step == RC.N_SUBSTEPS == 100
+    overrides = rl.parse_overrides(("policy_hidden=8,8", "observe_grid=true", "seed=3"))
+    assert overrides == {"policy_hidden": (8, 8), "observe_grid": True, "seed": 3}
+    with pytest.raises(ValueError, match="num_envs takes a int"):
+        rl.parse_overrides(("num_envs=many",))
+
+
+def test_cli_reports_bad_input_before_compiling(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["rl", "hexapod", "--preset", "tiny", "--set", "num_envs=3", "--no-cache"])
+    assert exit_info.value.code == 2
+    assert "num_envs (3)" in capsys.readouterr().err
+
+
+def _training_envs(config, task, proposer) -> dict:
+    return {s: rl.make_envs(config, task, s, proposer)[0] for s in rl_envs.ACTION_SPACES}
+
+
+@pytest.fixture(scope="module")
+def hexapod_setup():
+    config = rl.rl_config("hexapod", "tiny")
+    proposer = rl.untrained_proposer("hexapod", "tiny")
+    task = rl.make_task(config, proposer)
+    return config, proposer, task, _training_envs(config, task, proposer)
+
+
+def test_hexapod_envs_are_valid_brax_envs(hexapod_setup):
+    config, _, task, envs = hexapod_setup
+    keys = jax.random.split(jax.random.PRNGKey(1), 3)
+    for space, env in envs.items():
+        assert env.action_size == (2 if space == "affordance" else HC.ACTION_SIZE)
+        reset, step = jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.step))
+        state = reset(keys)
+        assert state.obs.shape == (3, env.observation_size)
+        # vmap equals a loop of single resets; the same key gives the same state.
+        single = [jax.jit(env.reset)(k) for k in keys]
+        np.testing.assert_allclose(state.obs, np.stack([s.obs for s in single]), atol=1e-6)
+        np.testing.assert_array_equal(reset(keys).obs, state.obs)
+        goals = np.asarray(state.pipeline_state.goal)
+        assert np.all(np.linalg.norm(goals, axis=-1) <= config.goal_radius)
+        action = jnp.full((3, env.action_size), 0.5)
+        for t in range(config.episode_length):
+            state = step(state, action)
+            assert state.reward.shape == state.done.shape == (3,)
+            assert np.all(np.isfinite(state.obs)) and np.all(np.isfinite(state.reward))
+            assert np.all(state.done == (t == config.episode_length - 1))
+        # Progress rewards add up to the distance walked towards the goal.
+        distance = np.asarray(state.pipeline_state.distance)
+        np.testing.assert_allclose(state.metrics["final_distance"], distance, rtol=1e-6)
+        np.testing.assert_array_equal(state.metrics["success"], distance < config.success_radius)
+        assert task.physics.backend == "mujoco"
+
+
+def test_fresh_reset_wrapper_starts_new_tasks(hexapod_setup):
+    _, _, _, envs = hexapod_setup
+    env = rl_envs.wrap_for_training(envs["raw"], episode_length=2)
+    state = jax.jit(env.reset)(jax.random.split(jax.random.PRNGKey(2), 4))
+    step = jax.jit(env.step)
+    first_goals = np.asarray(state.pipeline_state.goal)
+    action = jnp.zeros((4, env.action_size))
+    state = step(state, action)
+    np.testing.assert_array_equal(state.pipeline_state.goal, first_goals)  # mid-episode
+    state = step(state, action)
+    assert np.all(state.done == 1)
+    # Every env restarts: new goals (brax's AutoResetWrapper would replay the first ones), t = 0.
+    assert np.all(np.asarray(state.pipeline_state.goal) != first_goals)
+    assert np.all(state.pipeline_state.t == 0)
+    state = step(state, action)
+    assert np.all(state.done == 0) and np.all(state.info["steps"] == 1)
+
+
+def test_reacher_envs_are_valid_brax_envs():
+    config = rl.rl_config("reacher", "tiny", observe_grid=True)
+    proposer = rl.untrained_proposer("reacher", "tiny")
+    task = rl.make_task(config, proposer)
+    envs = _training_envs(config, task, proposer)
+    keys = jax.random.split(jax.random.PRNGKey(3), 3)
+    actions = {"raw": jnp.full((3, 8), 0.3), "affordance": jnp.full((3, 2), -0.5)}
+
+    @jax.jit  # one program for both envs: the depth image compiles once
+    def episode_starts(keys, actions):
+        out = {}
+        for space, env in envs.items():
+            start = jax.vmap(env.reset)(keys)
+            out[space] = (start, jax.vmap(env.step)(start, actions[space]))
+        return out
+
+    grid_points = proposer.model.grid.shape[0]
+    for space, (start, after) in episode_starts(keys, actions).items():
+        env = envs[space]
+        assert env.action_size == (8 if space == "raw" else 2)
+        assert start.obs.shape == after.obs.shape == (3, env.observation_size)
+        grid_size = 3 * grid_points if space == "affordance" else 0  # raw envs run no networks
+        assert env.observation_size == 10 + RC.IMAGE_SIZE**2 + grid_size
+        task_t = after.pipeline_state
+        # The observation starts with the goal and the tip; the reward is -distance.
+        np.testing.assert_allclose(after.obs[:, :3], task_t.goal)
+        np.testing.assert_allclose(after.obs[:, 3:6], task_t.tip)
+        distance = np.linalg.norm(np.asarray(task_t.tip - task_t.goal), axis=-1)
+        np.testing.assert_allclose(-after.reward, distance, rtol=1e-5)
+        assert np.all(after.done == 0) and np.all(task_t.t == 1)
+        assert np.all(np.isfinite(after.obs))
+    # A raw action's tip is the reach of those target angles in the episode's scene.
+    start, after = episode_starts(keys, actions)["raw"]
+    scene0 = jax.tree.map(lambda x: x[0], start.pipeline_state.scene)
+    tip = task.physics.reach(scene0, actions["raw"][0])
+    np.testing.assert_allclose(after.pipeline_state.tip[0], tip, atol=1e-6)
+    # Goals are reachable: tips of random actions from rest, within the arm's reach of its pivot.
+    pivot = np.asarray(RC.FIRST_PIVOT)
+    reach = np.linalg.norm(np.asarray(task.train_tasks.goal) - pivot, axis=-1)
+    assert np.all(reach <= RC.ARM_REACH + 1e-4)
+
+
+def test_ppo_runs_and_writes_the_results(hexapod_setup, tmp_path):
+    # One action space (the notebook's tiny run trains both): each PPO run compiles its own
+    # programs (host callbacks keep them out of the persistent cache).
+    config, proposer, _, _ = hexapod_setup
+    config = rl.rl_config("hexapod", "tiny", action_spaces=("affordance",))
+    metrics = rl.run(config, tmp_path / "a", proposer, "untrained")
+    history = json.loads((tmp_path / "a" / "history.json").read_text())
+    assert json.loads((tmp_path / "a" / "metrics.json").read_text()) == metrics
+    assert json.loads((tmp_path / "a" / "config.json").read_text())["num_envs"] == 4
+    assert (tmp_path / "a" / "learning_curves.png").stat().st_size > 0
+    assert set(metrics["action_spaces"]) == set(history) == {"affordance"}
+    (curve,) = history["affordance"]
+    assert len(curve["env_steps"]) == config.num_evals
+    assert curve["env_steps"][0] == 0 and curve["env_steps"][-1] >= config.num_timesteps
+    assert curve["physics_steps"] == [200 * s for s in curve["env_steps"]]
+    assert all(0.0 <= s <= 1.0 for s in curve["success_rate"])
+    m = metrics["action_spaces"]["affordance"]
+    assert m["env_steps"] == curve["env_steps"][-1] and m["seeds"] == [config.seed]
+    assert m["physics_steps"] == 200 * m["env_steps"]
+    assert m["final_success_rate_mean"] == curve["success_rate"][-1]
+    assert metrics["proposer"] == "untrained" and metrics["sim_backend"] == "mujoco"
+    assert "| affordance | 1 |" in rl_results.table(metrics)
+    # Same seed, same result.
+    rl.run(config, tmp_path / "b", proposer)
+    (repeat,) = json.loads((tmp_path / "b" / "history.json").read_text())["affordance"]
+    for key in ("env_steps", "success_rate", "return", "return_std", "final_distance"):
+        assert repeat[key] == curve[key]
+    # A finished run resumes without training; another experiment or no flag is refused.
+    resumed = rl.run(config, tmp_path / "a", proposer, "untrained", resume=True)
+    assert resumed["action_spaces"] == metrics["action_spaces"]
+    with pytest.raises(FileExistsError, match="--resume"):
+        rl.run(config, tmp_path / "a", proposer)
+    other = rl.rl_config("hexapod", "tiny", action_spaces=("affordance",), goal_radius=4.0)
+    with pytest.raises(ValueError, match="goal_radius"):
+        rl.run(other, tmp_path / "a", proposer, resume=True)
