@@ -21,7 +21,7 @@ of each world (G worlds per target): the interface's floor with a perfect predic
 
 import functools
 from collections.abc import Callable
-from typing import Literal
+from typing import Literal, get_args
 
 import jax
 import jax.numpy as jnp
@@ -31,7 +31,7 @@ from mjx_affordance import configs, grid, hexapod_sim, hexapod_training
 from mjx_affordance.envs import hexapod
 
 Replan = configs.WalkReplan
-REPLANS = ("continue", "restart")
+REPLANS = get_args(configs.WalkReplan)
 Planner = Literal["learned", "true"]
 PLANNERS = ("learned", "true")
 

@@ -454,8 +454,7 @@ class MujocoHexapodSimulator(HexapodSimulator):
         self._dt = self.mj_model.opt.timestep
         nq = self.mj_model.nq
         self._qpos = slice(1, 1 + nq)
-        phase = 2.0 * np.pi * np.arange(C.N_SUBSTEPS) * self._dt / C.CLOCK_PERIOD
-        self._cos, self._sin = np.cos(phase)[:, None], np.sin(phase)[:, None]
+        self._cos, self._sin = hexapod.clock_basis(C.N_SUBSTEPS, self._dt)
         start = time.perf_counter()
         data = mujoco.MjData(self.mj_model)  # qpos0: body at SPAWN_HEIGHT, upright, joints at 0
         data.ctrl[:] = 0.0

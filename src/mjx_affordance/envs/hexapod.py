@@ -70,6 +70,16 @@ def settled_data(model: mjx.Model, n_steps: int = C.N_SETTLE_STEPS) -> mjx.Data:
     return data
 
 
+def clock_basis(n_substeps: int = C.N_SUBSTEPS, dt: float = C.SIM_DT) -> tuple:
+    """(cos(phi), sin(phi)) at each substep of one action, numpy [n_substeps, 1] each (float64).
+
+    ``phi = 2 pi t / CLOCK_PERIOD`` with ``t = j * dt`` the time since the start of the action at
+    substep j (:func:`clock_targets`).
+    """
+    phase = 2.0 * np.pi * np.arange(n_substeps) * dt / C.CLOCK_PERIOD
+    return np.cos(phase)[:, None], np.sin(phase)[:, None]
+
+
 def clock_targets(
     action: jax.Array, n_substeps: int = C.N_SUBSTEPS, dt: float = C.SIM_DT
 ) -> jax.Array:
@@ -86,9 +96,7 @@ def clock_targets(
       dt: the timestep (static), s.
     """
     _check_action(action)
-    phase = 2.0 * np.pi * np.arange(n_substeps) * dt / C.CLOCK_PERIOD
-    cos = jnp.asarray(np.cos(phase), action.dtype)[:, None]
-    sin = jnp.asarray(np.sin(phase), action.dtype)[:, None]
+    cos, sin = (jnp.asarray(b, action.dtype) for b in clock_basis(n_substeps, dt))
     return cos * action[: C.NUM_JOINTS] + sin * action[C.NUM_JOINTS :]
 
 
