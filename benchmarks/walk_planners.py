@@ -1,0 +1,60 @@
+"""Walk-to-target error of a trained hexapod run with each re-planning mode and planner.
+
+Walks the run to random reachable targets (the true outcome grid at random omegas, key 123) with
+control.walk_to_targets: the learned planner re-planning in the walk's frame (``continue``) or
+from fresh policies (``restart``), over 20 and 100 targets, and the true planner (MJX forks) over
+20. Writes {mode_targets: median, mean, p90, max, targets, seconds} as JSON.
+
+Example (the GPU run recorded in results/hexapod-paper/walk_planners.json):
+  mjx-affordance train hexapod --preset paper --out runs/hx
+  python benchmarks/walk_planners.py runs/hx walk_planners.json
+"""
+
+import json
+import sys
+import time
+
+from mjx_affordance import platform
+
+platform.configure()
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+
+from mjx_affordance import control, hexapod_sim, pipeline  # noqa: E402
+
+MODES = (("continue", {}), ("restart", {"replan": "restart"}), ("true", {"planner": "true"}))
+
+
+def main(run_dir: str, out: str) -> dict:
+    config, experiment, state = pipeline.load_run(run_dir)
+    model, params = experiment.model, state["params"]
+    sim = hexapod_sim.HexapodSimulator(config, model.nets.proposer.apply, model.grid)
+    outcome = sim.grid_outcomes(params["proposer"], config.horizon)
+    key = jax.random.key(123)
+    results = {}
+    for n in (20, 100):
+        targets = control.random_grid_targets(
+            jax.random.fold_in(key, n), outcome["displacement"], n, config
+        )
+        for name, kwargs in MODES:
+            if name == "true" and n > 20:
+                continue
+            start = time.perf_counter()
+            error = control.walk_to_targets(config, model, params, sim, targets, **kwargs)["error"]
+            results[f"{name}_{n}"] = {
+                "median": float(np.median(error)),
+                "mean": float(np.mean(error)),
+                "p90": float(np.percentile(error, 90)),
+                "max": float(np.max(error)),
+                "targets": n,
+                "seconds": time.perf_counter() - start,
+            }
+            print(name, n, results[f"{name}_{n}"], flush=True)
+    with open(out, "w") as f:
+        json.dump(results, f, indent=2)
+    return results
+
+
+if __name__ == "__main__":
+    main(*sys.argv[1:3])
