@@ -47,13 +47,16 @@ distorted far less than the wall-clock rates. Each row records the final distanc
 the start (median, max; physical units) as a sanity check of the physics each engine ran.
 
 The JSON (``--out``) is rewritten after each row. pybullet is optional (skipped with a message if
-it is not importable: no wheel exists for Python 3.12, the GPU machines').
+it is not importable). No pybullet wheel exists for Python 3.12 (the GPU machines'):
+``benchmarks/pybullet_source.sh`` packs its source without the bundled data (~6 MB), which builds
+there with ``python3 setup.py build_ext --inplace`` (69 s on 16 cores).
 
 Examples (from the repository root):
   python benchmarks/pybullet_peer.py --robots hexapod reacher --playouts 30 \
       --reacher-samples 81 --out benchmarks/results/pybullet_peer_cpu.json  # 2-core CPU, ~5 min
-  python benchmarks/pybullet_peer.py --robots hexapod reacher --playouts 256 --mjx-batch 8192 \
-      --out pybullet_peer_gpu.json       # GPU machine: no pybullet there, ours and C MuJoCo only
+  python benchmarks/pybullet_peer.py --robots hexapod reacher --playouts 160 \
+      --reacher-samples 400 --processes 16 --mjx-batch 8192 \
+      --out pybullet_peer_gpu.json       # GPU machine, pybullet built from source, ~2.5 min
 """
 
 import argparse
