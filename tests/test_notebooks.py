@@ -16,6 +16,7 @@ NOTEBOOKS = pathlib.Path(__file__).resolve().parents[1] / "notebooks"
     [
         "01_reacher.ipynb",
         "02_hexapod.ipynb",
+        "03_learned_vs_true.ipynb",
         "04_rl_on_affordances.ipynb",
     ],
 )

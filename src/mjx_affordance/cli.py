@@ -1,4 +1,4 @@
-"""Command line: ``mjx-affordance demo|train|evaluate|rl ...`` (tyro).
+"""Command line: ``mjx-affordance demo|train|evaluate|ablate|rl ...`` (tyro).
 
 The CPU XLA setting and JAX's persistent compilation cache are applied in :func:`main`, before any
 JAX computation.
@@ -11,6 +11,7 @@ Examples::
     mjx-affordance train reacher --preset paper --out runs/paper --set proposer_lr=3e-5
     mjx-affordance evaluate runs/quick
     mjx-affordance demo --out runs/demo
+    mjx-affordance ablate reacher --run runs/quick --out runs/ablation --seeds 3 --steps 200
     mjx-affordance rl hexapod --run runs/hexapod-quick --action-space raw affordance --seeds 3
 """
 
@@ -66,6 +67,32 @@ class Evaluate:
     """Write metrics.json and figures of a trained run (true-simulator metrics)."""
 
     run_dir: Annotated[pathlib.Path, tyro.conf.Positional]
+    no_cache: bool = False
+    """Turn JAX's persistent compilation cache off."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Ablate:
+    """Train the proposer through learned, true (MJX) and hybrid dynamics from one trained run
+    and compare them on the true simulator (metrics.json, history.json, spread_vs_updates.png)."""
+
+    robot: Annotated[Literal["reacher", "hexapod"], tyro.conf.Positional]
+    run: pathlib.Path | None = None
+    """A trained run of ROBOT (its predictor and config); none: train --preset into OUT/run."""
+    preset: Literal["tiny", "quick", "paper"] = "tiny"
+    """The preset of the run trained when --run is not given."""
+    out: pathlib.Path = pathlib.Path("runs/ablation")
+    seeds: int | None = None
+    """Proposers per mode (default: ablation.AblationConfig's)."""
+    steps: int | None = None
+    """Proposer updates per mode and seed (default: ablation.AblationConfig's)."""
+    modes: tuple[str, ...] = ()
+    """Modes to run, of learned, true, hybrid (default: all)."""
+    set: tuple[str, ...] = ()
+    """AblationConfig overrides as FIELD=VALUE, gradient.FIELD=VALUE for the gradient options,
+    e.g. --set eval_every=50 gradient.segment=1 gradient.clip_norm=10."""
+    float64: bool = False
+    """Run the physics in float64 (turns on jax_enable_x64 for the whole run)."""
     no_cache: bool = False
     """Turn JAX's persistent compilation cache off."""
 
@@ -152,6 +179,28 @@ def _evaluate(args: Evaluate) -> None:
     print(f"metrics and figures in {args.run_dir}")
 
 
+def _ablate(args: Ablate) -> None:
+    from mjx_affordance import ablation
+
+    fields = {"robot": args.robot}
+    for name in ("seeds", "steps"):
+        if getattr(args, name) is not None:
+            fields[name] = getattr(args, name)
+    if args.modes:
+        fields["modes"] = args.modes
+    items = args.set + (("gradient.float64=true",) if args.float64 else ())
+    if args.float64:
+        import jax
+
+        jax.config.update("jax_enable_x64", True)
+    config = ablation.config_with_overrides(items, **fields)  # validates before any compile
+    if args.run is not None:
+        ablation.check_run(args.run, args.robot)
+    summary = ablation.run(config, args.out, args.run, args.preset)
+    print(ablation.table(summary))
+    print(f"metrics, curves and spread_vs_updates.png in {args.out}")
+
+
 def _rl(args: RL) -> None:
     from mjx_affordance import rl, rl_results
 
@@ -188,12 +237,12 @@ def main(argv: list[str] | None = None) -> None:
     from mjx_affordance import platform
 
     args = tyro.extras.subcommand_cli_from_dict(
-        {"train": Train, "evaluate": Evaluate, "demo": Demo, "rl": RL},
+        {"train": Train, "evaluate": Evaluate, "demo": Demo, "ablate": Ablate, "rl": RL},
         args=argv,
     )
     platform.configure(compilation_cache=None if args.no_cache else str(_CACHE))
     try:
-        handlers = {Train: _train, Evaluate: _evaluate, Demo: _demo, RL: _rl}
+        handlers = {Train: _train, Evaluate: _evaluate, Demo: _demo, Ablate: _ablate, RL: _rl}
         handlers[type(args)](args)
     except (ValueError, FileExistsError, FileNotFoundError, FloatingPointError) as err:
         print(f"mjx-affordance: error: {err}", file=sys.stderr)

@@ -311,6 +311,7 @@ def proposer_loss(
     start: jax.Array,
     alpha: jax.Array | float,
     config: configs.HexapodConfig,
+    rollout: Callable | None = None,
 ) -> tuple[jax.Array, Metrics]:
     """The proposer's loss from ONE start: -spread of the final displacements + sigma penalty.
 
@@ -320,12 +321,17 @@ def proposer_loss(
     0.1 * xyz, i.e. 1/100 of these squared distances, plus the height); the penalty is
     ``losses.sigma_regulariser`` of the final raw sigmas [G, 24] with weight ``alpha``.
 
+    ``rollout(model, params, start, horizon) -> (actions, states, raw_sigmas)`` (rollouts.py) is
+    the dynamics, default :func:`imagine_grid` (the predictor); where it gives no raw sigmas
+    (None: the simulator's outcomes) the penalty and the uncertainty are 0.
+
     Returns:
       ([] loss, metrics spread, smoothness, min_spacing (physical units, not squared),
       sigma_penalty, uncertainty (the penalty at alpha = 1), max_displacement).
     """
     params = {"predictor": predictor_params, "proposer": proposer_params}
-    _, means, raw_sigmas = imagine_grid(model, params, start, config.horizon)
+    rollout = imagine_grid if rollout is None else rollout
+    _, means, raw_sigmas = rollout(model, params, start, config.horizon)
     final = displacement(means[:, -1], start)  # [G, 2]
     spread_loss, spread_metrics = losses.spread_loss(
         final,
@@ -335,23 +341,31 @@ def proposer_loss(
         smoothness_weight=config.smoothness_weight,
         temperature=config.softmin_temperature,
     )
-    sigma_penalty = losses.sigma_regulariser(raw_sigmas[:, -1], alpha, form=config.sigma_form)
+    if raw_sigmas is None:
+        sigma_penalty = uncertainty = jnp.zeros((), final.dtype)
+    else:
+        sigma_penalty = losses.sigma_regulariser(raw_sigmas[:, -1], alpha, form=config.sigma_form)
+        uncertainty = jax.lax.stop_gradient(
+            losses.sigma_regulariser(raw_sigmas[:, -1], 1.0, form=config.sigma_form)
+        )
     stopped = jax.lax.stop_gradient(final)
     metrics = {
         "spread": spread_metrics["spread"],
         "smoothness": spread_metrics["smoothness"],
         "min_spacing": losses.min_pairwise_distance(stopped, squared=False),
         "sigma_penalty": sigma_penalty,
-        "uncertainty": jax.lax.stop_gradient(
-            losses.sigma_regulariser(raw_sigmas[:, -1], 1.0, form=config.sigma_form)
-        ),
+        "uncertainty": uncertainty,
         "max_displacement": jnp.max(jnp.linalg.norm(stopped, axis=-1)),
     }
     return spread_loss + sigma_penalty, metrics
 
 
 def make_proposer_steps(
-    model: HexapodModel, optimizer, config: configs.HexapodConfig, n_steps: int
+    model: HexapodModel,
+    optimizer,
+    config: configs.HexapodConfig,
+    n_steps: int,
+    rollout: Callable | None = None,
 ) -> Callable:
     """``steps(params, opt_state, predictor_params, start, regulariser_on, key)`` runs ``n_steps``.
 
@@ -359,7 +373,8 @@ def make_proposer_steps(
     single deterministic rest state), with alpha = config.sigma_alpha if the regulariser is on,
     else 0. The latch ``regulariser_on`` ([] bool) turns on after the first step whose min_spacing
     is >= config.regulariser_on_spacing and stays on, so the regulariser acts from the next step.
-    The key is unused (kept for a start-state noise option).
+    The key is unused (kept for a start-state noise option). ``rollout``: the dynamics
+    (proposer_loss; default the predictor).
 
     Returns:
       (params, opt_state, regulariser_on, metrics [n_steps] each: loss, spread, smoothness,
@@ -374,7 +389,7 @@ def make_proposer_steps(
             params, opt_state, on = carry
             alpha = jnp.where(on, config.sigma_alpha, 0.0)
             (loss, metrics), grads = jax.value_and_grad(proposer_loss, argnums=1, has_aux=True)(
-                model, params, predictor_params, start, alpha, config
+                model, params, predictor_params, start, alpha, config, rollout
             )
             updates, opt_state = optimizer.update(grads, opt_state, params)
             on = on | (metrics["min_spacing"] >= config.regulariser_on_spacing)

@@ -185,12 +185,34 @@ def make_optimizers(config: configs.ReacherConfig) -> tuple:
     return predictor_optimizer(config.predictor_lr), proposer_optimizer(config)
 
 
-def proposer_loss(model: ReacherModel, proposer_params, predictor_params, images, config):
-    """Spread loss (paper: -min distance + 0.1 smoothness) averaged over images [B, 24, 24]."""
-    params = {"predictor": predictor_params, "proposer": proposer_params}
+def learned_rollout(model: ReacherModel, params: dict, image: jax.Array, scene=None) -> jax.Array:
+    """The reacher's learned rollout (rollouts.py's signature): predicted outcomes [G, 24] of the
+    proposer's grid actions for ONE image [24, 24]; ``scene`` is unused."""
+    return predicted_grid(model, params, image)
 
-    def one(image):
-        outputs = predicted_grid(model, params, image)
+
+def proposer_loss(
+    model: ReacherModel,
+    proposer_params,
+    predictor_params,
+    images,
+    config,
+    scenes=None,
+    rollout: Callable | None = None,
+):
+    """Spread loss (paper: -min distance + 0.1 smoothness) averaged over images [B, 24, 24].
+
+    Args:
+      scenes: the images' scenes (``reacher.Scene``, leaves [B, ...]) for rollouts that simulate
+        them, or None.
+      rollout: ``rollout(model, params, image, scene) -> outcomes [G, 24]`` (rollouts.py);
+        default :func:`learned_rollout`, through the predictor.
+    """
+    params = {"predictor": predictor_params, "proposer": proposer_params}
+    rollout = learned_rollout if rollout is None else rollout
+
+    def one(image, scene):
+        outputs = rollout(model, params, image, scene)
         return losses.spread_loss(
             outputs[:, TIP],
             outputs,
@@ -200,23 +222,30 @@ def proposer_loss(model: ReacherModel, proposer_params, predictor_params, images
             temperature=config.softmin_temperature,
         )
 
-    loss, metrics = jax.vmap(one)(images)
+    loss, metrics = jax.vmap(one)(images, scenes)
     return jnp.mean(loss), jax.tree.map(jnp.mean, metrics)
 
 
-def make_proposer_steps(model: ReacherModel, optimizer, config, n_steps: int) -> Callable:
+def make_proposer_steps(
+    model: ReacherModel, optimizer, config, n_steps: int, rollout: Callable | None = None
+) -> Callable:
     """``steps(proposer_params, opt_state, predictor_params, dataset, key)`` runs ``n_steps``.
 
-    Each step draws ``config.proposer_batch`` images of the dataset's valid rows. Returns the new
-    params, opt state and per-step metrics ([n_steps] each: loss, spread, smoothness, grad_norm).
+    Each step draws ``config.proposer_batch`` images of the dataset's valid rows. ``dataset`` is a
+    ReacherDataset, or any struct with ``images`` [N, 24, 24], ``size`` and ``scenes`` (leaves
+    [N, ...]; e.g. ``ablation.SceneSet``) for rollouts that simulate the scenes. ``rollout``: the
+    dynamics (proposer_loss; default the predictor). Returns the new params, opt state and
+    per-step metrics ([n_steps] each: loss, spread, smoothness, grad_norm).
     """
 
     def step(carry, key):
         params, opt_state, predictor_params, dataset = carry
         rows = jax.random.randint(key, (config.proposer_batch,), 0, dataset.size)
         rows = sharding.constrain_batch(rows, "proposer_batch")  # split over devices, if any
+        scenes = getattr(dataset, "scenes", None)
+        scenes = None if scenes is None else jax.tree.map(lambda x: x[rows], scenes)
         (loss, metrics), grads = jax.value_and_grad(proposer_loss, argnums=1, has_aux=True)(
-            model, params, predictor_params, dataset.images[rows], config
+            model, params, predictor_params, dataset.images[rows], config, scenes, rollout
         )
         updates, opt_state = optimizer.update(grads, opt_state, params)
         metrics = {**metrics, "loss": loss, "grad_norm": optax.tree.norm(grads)}
