@@ -67,6 +67,8 @@ class GradientOptions:
         parameter gradient as well (the run's ``grad_clip``).
       nan_to_zero: replace non-finite cotangents of a physics call by 0 (per world): gradients
         through contacts can be NaN (google-deepmind/mujoco#2237); the other worlds still count.
+        A call whose own outputs are non-finite (a blow-up) passes NaN back instead, so that
+        the update is skipped (``optax.apply_if_finite`` in the ablation).
       segment: hexapod, true mode: time points per backpropagation segment, or None (one segment).
         The physics state is ``stop_gradient``-ed at segment boundaries; the displacement made in
         each segment keeps its gradient, so every segment's actions learn from their own
@@ -245,10 +247,18 @@ def guard_gradient(fn: Callable, options: GradientOptions) -> Callable:
         return fn(*args)
 
     def forward(*args):
-        return jax.vjp(fn, *args)  # the vjp closure is a pytree: the residual
+        out, vjp = jax.vjp(fn, *args)  # the vjp closure is a pytree: a residual
+        finite = jnp.all(jnp.asarray([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(out)
+                                      if _float_leaf(x)]))  # fmt: skip
+        return out, (vjp, finite)
 
-    def backward(vjp, cotangent):
-        return _clean_cotangent(vjp(cotangent), options)
+    def backward(residuals, cotangent):
+        vjp, finite = residuals
+        cleaned = _clean_cotangent(vjp(cotangent), options)
+        # A call that blew up (non-finite outputs) passes NaN back: the update is then not
+        # finite, and the ablation's optimizer skips it rather than step on a broken value.
+        poison = lambda g: jnp.where(finite, g, jnp.nan).astype(g.dtype) if _float_leaf(g) else g
+        return jax.tree.map(poison, cleaned)
 
     guarded.defvjp(forward, backward)
     return guarded
