@@ -26,3 +26,27 @@ def reacher_model():
     from mjx_affordance.envs import reacher
 
     return reacher.make_model()
+
+
+# Under pytest-xdist (`--dist loadgroup --no-loadscope-reorder`, pyproject): a test file's tests
+# stay on one worker, so that its module fixtures compile once, while each notebook is a unit of
+# its own. The long units go first, in this order (the rest follow in file order): the pipelines
+# compile the tiny presets' programs that the notebooks then load from the compilation cache.
+_FIRST = (
+    "test_pipeline", "test_hexapod_pipeline", "01_reacher", "02_hexapod", "03_learned_vs_true",
+    "test_rollouts", "04_rl_on_affordances", "test_rl", "test_sharding", "test_reliability",
+)  # fmt: skip
+
+
+def _rank(item) -> int:
+    name = item.path.stem
+    if name == "test_notebooks":
+        name = item.callspec.params["name"].removesuffix(".ipynb")
+    return _FIRST.index(name) if name in _FIRST else len(_FIRST)
+
+
+def pytest_collection_modifyitems(items):
+    for item in items:
+        if item.path.stem != "test_notebooks":
+            item.add_marker(pytest.mark.xdist_group(item.path.stem))
+    items.sort(key=_rank)  # stable: file order within a rank
