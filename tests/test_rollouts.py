@@ -71,6 +71,18 @@ def _directional(loss_at, grad, params, rng, eps=1e-6):
     return float(analytic), float(numeric)
 
 
+def _check_true_gradient(fixture, rng, directions: int = 2):
+    """The true mode's gradient is finite, nonzero and matches central differences."""
+    loss, grad = fixture["step"]("true", fixture["proposer"])
+    assert np.isfinite(loss) and all(np.all(np.isfinite(g)) for g in jax.tree.leaves(grad))
+    assert float(optax.tree.norm(grad)) > 0
+    for _ in range(directions):
+        analytic, numeric = _directional(
+            lambda p: fixture["step"]("true", p)[0], grad, fixture["proposer"], rng
+        )
+        np.testing.assert_allclose(analytic, numeric, rtol=1e-5)
+
+
 # ---- reacher ------------------------------------------------------------------------------------
 
 REACHER = configs.reacher_config(
@@ -118,15 +130,7 @@ def arm():
 
 @pytest.mark.slow
 def test_reacher_true_gradient_matches_finite_differences(arm):
-    loss, grad = arm["step"]("true", arm["proposer"])
-    assert all(np.all(np.isfinite(g)) for g in jax.tree.leaves(grad))
-    assert float(optax.tree.norm(grad)) > 0
-    rng = np.random.default_rng(2)
-    for _ in range(2):
-        analytic, numeric = _directional(
-            lambda p: arm["step"]("true", p)[0], grad, arm["proposer"], rng
-        )
-        np.testing.assert_allclose(analytic, numeric, rtol=1e-5)
+    _check_true_gradient(arm, np.random.default_rng(2))
 
 
 def _c_reach(mj_model: mujoco.MjModel, actions: np.ndarray) -> np.ndarray:
@@ -228,14 +232,7 @@ def walker():
 
 @pytest.mark.slow
 def test_hexapod_true_gradient_matches_finite_differences(walker):
-    loss, grad = walker["step"]("true", walker["proposer"])
-    assert np.isfinite(loss) and float(optax.tree.norm(grad)) > 0
-    rng = np.random.default_rng(4)
-    for _ in range(2):
-        analytic, numeric = _directional(
-            lambda p: walker["step"]("true", p)[0], grad, walker["proposer"], rng
-        )
-        np.testing.assert_allclose(analytic, numeric, rtol=1e-5)
+    _check_true_gradient(walker, np.random.default_rng(4))
 
 
 def _c_walk(model, proposer, mj_model, horizon: int = 2) -> np.ndarray:
