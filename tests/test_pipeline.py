@@ -56,6 +56,24 @@ def test_checkpoint_round_trip(full_run):
     assert int(restored["dataset"].size) == 300
 
 
+def test_export_keeps_the_parameters_only_and_cannot_be_trained(full_run, tmp_path):
+    out, state = full_run
+    info = pipeline.export_run(out, tmp_path / "export")
+    assert info["step"] == 2 and info["checkpoint_bytes"] < info["checkpoint_bytes_source"]
+    assert (tmp_path / "export" / "history.json").read_text() == (out / "history.json").read_text()
+    _, _, exported = pipeline.load_reacher_run(tmp_path / "export")
+    for a, b in zip(jax.tree.leaves(state["params"]), jax.tree.leaves(exported["params"]),
+                    strict=True):  # fmt: skip
+        np.testing.assert_array_equal(a, b)
+    assert int(exported["dataset"].size) == 0
+    fresh = jax.tree.leaves(exported["proposer_opt"])
+    assert not any(np.any(np.asarray(x)) for x in fresh if np.asarray(x).dtype.kind == "f")
+    with pytest.raises(ValueError, match="exported run"):
+        pipeline.train_reacher(tiny_config(), tmp_path / "export", resume=True)
+    with pytest.raises(FileExistsError, match="not empty"):
+        pipeline.export_run(out, tmp_path / "export")
+
+
 def test_resume_after_interruption_matches_uninterrupted(full_run, tmp_path):
     reference_out, reference = full_run
     out = tmp_path / "resumed"

@@ -1,4 +1,4 @@
-"""Command line: ``mjx-affordance demo|train|evaluate|ablate|rl ...`` (tyro).
+"""Command line: ``mjx-affordance demo|train|evaluate|export|ablate|rl ...`` (tyro).
 
 The CPU XLA setting and JAX's persistent compilation cache are applied in :func:`main`, before any
 JAX computation.
@@ -10,6 +10,7 @@ Examples::
     mjx-affordance train hexapod --preset quick --out runs/hexapod-quick
     mjx-affordance train reacher --preset paper --out runs/paper --set proposer_lr=3e-5
     mjx-affordance evaluate runs/quick
+    mjx-affordance export runs/quick --out runs/quick-params
     mjx-affordance demo --out runs/demo
     mjx-affordance ablate reacher --run runs/quick --out runs/ablation --seeds 3 --steps 200
     mjx-affordance rl hexapod --run runs/hexapod-quick --action-space raw affordance --seeds 3
@@ -67,6 +68,18 @@ class Evaluate:
     """Write metrics.json and figures of a trained run (true-simulator metrics)."""
 
     run_dir: Annotated[pathlib.Path, tyro.conf.Positional]
+    no_cache: bool = False
+    """Turn JAX's persistent compilation cache off."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Export:
+    """Copy a trained run without its dataset and optimizer states (loads and evaluates like the
+    run, and serves as --run of ablate and rl; cannot be trained further)."""
+
+    run_dir: Annotated[pathlib.Path, tyro.conf.Positional]
+    out: pathlib.Path
+    """The new, empty directory."""
     no_cache: bool = False
     """Turn JAX's persistent compilation cache off."""
 
@@ -179,6 +192,15 @@ def _evaluate(args: Evaluate) -> None:
     print(f"metrics and figures in {args.run_dir}")
 
 
+def _export(args: Export) -> None:
+    from mjx_affordance import pipeline
+
+    info = pipeline.export_run(args.run_dir, args.out)
+    before, after = info["checkpoint_bytes_source"] / 2**20, info["checkpoint_bytes"] / 2**20
+    print(f"exported step {info['step']} of {args.run_dir} to {args.out}: checkpoint "
+          f"{after:.1f} MiB (was {before:.1f})")  # fmt: skip
+
+
 def _ablate(args: Ablate) -> None:
     from mjx_affordance import ablation
 
@@ -237,12 +259,26 @@ def main(argv: list[str] | None = None) -> None:
     from mjx_affordance import platform
 
     args = tyro.extras.subcommand_cli_from_dict(
-        {"train": Train, "evaluate": Evaluate, "demo": Demo, "ablate": Ablate, "rl": RL},
+        {
+            "train": Train,
+            "evaluate": Evaluate,
+            "export": Export,
+            "demo": Demo,
+            "ablate": Ablate,
+            "rl": RL,
+        },
         args=argv,
     )
     platform.configure(compilation_cache=None if args.no_cache else str(_CACHE))
     try:
-        handlers = {Train: _train, Evaluate: _evaluate, Demo: _demo, Ablate: _ablate, RL: _rl}
+        handlers = {
+            Train: _train,
+            Evaluate: _evaluate,
+            Export: _export,
+            Demo: _demo,
+            Ablate: _ablate,
+            RL: _rl,
+        }
         handlers[type(args)](args)
     except (ValueError, FileExistsError, FileNotFoundError, FloatingPointError) as err:
         print(f"mjx-affordance: error: {err}", file=sys.stderr)

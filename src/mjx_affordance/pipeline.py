@@ -19,7 +19,9 @@ all-reduce. The three batch sizes must divide by the device count (checked befor
 """
 
 import dataclasses
+import json
 import pathlib
+import shutil
 import time
 from typing import Protocol
 
@@ -127,6 +129,11 @@ def run(
     """
     config = experiment.config.validate()
     out = pathlib.Path(out)
+    if (out / EXPORT_NAME).exists() and not overwrite:
+        raise ValueError(
+            f"{out} is an exported run (parameters only: no dataset, fresh optimizer states); it "
+            "loads and evaluates but cannot be trained further: choose another --out"
+        )
     checkpoint.prepare_run_dir(out, config.to_json(), resume=resume, overwrite=overwrite)
     state = experiment.initial_state()
     mngr = checkpoint.manager(out, config.checkpoint_keep)
@@ -429,6 +436,55 @@ def load_run(out: pathlib.Path) -> tuple[object, Experiment, dict]:
     state = checkpoint.restore(mngr, step, experiment.initial_state())
     mngr.close()
     return config, experiment, state
+
+
+EXPORT_NAME = "export.json"
+
+
+def export_run(run_dir: pathlib.Path, out: pathlib.Path) -> dict:
+    """Copies a run without its dataset and optimizer states, to share or move a trained model.
+
+    ``out`` gets the run's files (config, history, metrics, figures) and a checkpoint of its
+    latest step whose parameters are the run's, whose dataset is empty and whose optimizer states
+    are fresh: a fraction of the run's size. It loads like the run (``load_run``, ``evaluate``,
+    ``--run`` of ``ablate`` and ``rl``) but cannot be trained further (``run`` refuses it).
+
+    Returns:
+      The content of ``out / EXPORT_NAME``: source, step, bytes before and after.
+    """
+    run_dir, out = pathlib.Path(run_dir), pathlib.Path(out)
+    if out.exists() and any(out.iterdir()):
+        raise FileExistsError(f"{out} is not empty; choose another --out")
+    config, experiment, state = load_run(run_dir)
+    mngr = checkpoint.manager(run_dir, config.checkpoint_keep)
+    step = mngr.latest_step()
+    mngr.close()
+    fresh = experiment.initial_state()
+    kept = {
+        name: fresh[name] if name == "dataset" or name.endswith("_opt") else value
+        for name, value in state.items()
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    for path in run_dir.iterdir():
+        if path.is_file() and path.suffix != ".tmp":
+            shutil.copy2(path, out / path.name)
+    mngr = checkpoint.manager(out, 1)
+    checkpoint.save(mngr, step, kept)
+    mngr.close()
+    info = {
+        "source": str(run_dir),
+        "step": step,
+        "checkpoint_bytes_source": _tree_bytes(run_dir / "checkpoints"),
+        "checkpoint_bytes": _tree_bytes(out / "checkpoints"),
+        "dataset": "empty",
+        "optimizer_states": "fresh",
+    }
+    checkpoint.write_atomic(out / EXPORT_NAME, json.dumps(info, indent=2))
+    return info
+
+
+def _tree_bytes(root: pathlib.Path) -> int:
+    return sum(f.stat().st_size for f in root.rglob("*") if f.is_file())
 
 
 def load_reacher_run(
