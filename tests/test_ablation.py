@@ -43,7 +43,7 @@ def test_overrides_are_parsed_by_type():
     assert config.gradient == rollouts.GradientOptions(
         clip_norm=10.0, segment=1, true_forward="accurate"
     )
-    for bad, message in [("nope=1", "expected FIELD=VALUE"), ("seeds=two", "expected a int"),
+    for bad, message in [("nope=1", "expected FIELD=VALUE"), ("seeds=two", "seeds takes a int"),
                          ("fast_compile=maybe", "true or false")]:  # fmt: skip
         with pytest.raises(ValueError, match=message):
             ablation.config_with_overrides((bad,))

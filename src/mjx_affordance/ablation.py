@@ -115,30 +115,6 @@ def _integer(config, name: str, low: int) -> None:
         raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
 
 
-def _coerce(name: str, hint, text: str):
-    """``text`` as a value of the type ``hint`` (int, float, bool, str, Literal, X | None,
-    tuple[str, ...] as comma-separated)."""
-    args = typing.get_args(hint)
-    if type(None) in args:
-        if text.lower() == "none":
-            return None
-        hint = next(a for a in args if a is not type(None))
-        args = typing.get_args(hint)
-    if typing.get_origin(hint) is tuple:
-        return tuple(item.strip() for item in text.split(",") if item.strip())
-    if typing.get_origin(hint) is Literal:
-        return text
-    if hint is bool:
-        booleans = {"1": True, "true": True, "yes": True, "0": False, "false": False, "no": False}
-        if text.lower() not in booleans:
-            raise ValueError(f"bad --set {name}={text!r}: expected true or false")
-        return booleans[text.lower()]
-    try:
-        return hint(text)
-    except (TypeError, ValueError):
-        raise ValueError(f"bad --set {name}={text!r}: expected a {hint.__name__}") from None
-
-
 def config_with_overrides(items: tuple[str, ...] = (), **fields) -> AblationConfig:
     """An AblationConfig from keyword fields and ``FIELD=VALUE`` strings (``gradient.FIELD``
     for a GradientOptions field), validated."""
@@ -149,9 +125,9 @@ def config_with_overrides(items: tuple[str, ...] = (), **fields) -> AblationConf
         name, sep, text = item.partition("=")
         prefix, _, sub = name.partition(".")
         if sep and prefix == "gradient" and sub in grad_hints:
-            gradient[sub] = _coerce(name, grad_hints[sub], text)
+            gradient[sub] = configs.parse_value(item, name, grad_hints[sub], text)
         elif sep and name in hints and name != "gradient":
-            fields[name] = _coerce(name, hints[name], text)
+            fields[name] = configs.parse_value(item, name, hints[name], text)
         else:
             allowed = sorted(set(hints) - {"gradient"}) + [f"gradient.{g}" for g in grad_hints]
             raise ValueError(f"bad --set {item!r}: expected FIELD=VALUE with FIELD in {allowed}")

@@ -135,41 +135,10 @@ class RL:
     """Turn JAX's persistent compilation cache off."""
 
 
-def _parse_overrides(items: tuple[str, ...], robot: str = "reacher") -> dict:
-    import dataclasses as dc
-
-    from mjx_affordance import configs
-
-    config_class = configs.CONFIGS[robot]
-    types = {f.name: f.type for f in dc.fields(config_class)}
-    out = {}
-    for item in items:
-        name, sep, text = item.partition("=")
-        if not sep or name not in types:
-            raise ValueError(
-                f"bad --set {item!r}: expected FIELD=VALUE with FIELD in {sorted(types)}"
-            )
-        current = getattr(config_class(), name)
-        booleans = {"1": True, "true": True, "yes": True, "0": False, "false": False, "no": False}
-        try:
-            if isinstance(current, bool):
-                out[name] = booleans[text.lower()]
-            elif isinstance(current, int):
-                out[name] = int(text)
-            elif isinstance(current, float):
-                out[name] = float(text)
-            else:
-                out[name] = text
-        except (KeyError, ValueError):
-            kind = type(current).__name__
-            raise ValueError(f"bad --set {item!r}: {name} takes a {kind}, got {text!r}") from None
-    return out
-
-
 def _train(args: Train) -> None:
     from mjx_affordance import configs
 
-    overrides = _parse_overrides(args.set, args.robot)
+    overrides = configs.parse_overrides(args.set, configs.CONFIGS[args.robot])
     if args.seed is not None:
         overrides["seed"] = args.seed
     make_config = {"reacher": configs.reacher_config, "hexapod": configs.hexapod_config}

@@ -6,6 +6,7 @@ minutes on a 2-core CPU) and ``paper`` (the paper's data sizes, for one GPU).
 
 import dataclasses
 import json
+import typing
 from typing import Literal
 
 SpreadObjective = Literal["min", "softmin", "nn"]
@@ -394,3 +395,47 @@ def reacher_config_from_json(text: str) -> ReacherConfig:
 
 CONFIGS = {"reacher": ReacherConfig, "hexapod": HexapodConfig}
 PRESETS = {"reacher": REACHER_PRESETS, "hexapod": HEXAPOD_PRESETS}
+
+
+# ---- FIELD=VALUE overrides (the CLI's --set) ----------------------------------------------------
+
+_BOOLEANS = {"1": True, "true": True, "yes": True, "0": False, "false": False, "no": False}
+
+
+def parse_value(item: str, name: str, hint, text: str):
+    """``text``, the value of the ``--set`` string ``item``, as a value of the type ``hint``: bool,
+    int, float, str, a Literal (checked by the config's ``validate``), ``X | None`` ("none") or a
+    tuple (comma-separated).
+
+    Raises:
+      ValueError: ``text`` is not of that type; the message names the field.
+    """
+    args = typing.get_args(hint)
+    if type(None) in args:
+        if text.lower() == "none":
+            return None
+        hint = next(a for a in args if a is not type(None))
+    if typing.get_origin(hint) is tuple:
+        kind = typing.get_args(hint)[0]
+        return tuple(parse_value(item, name, kind, t.strip()) for t in text.split(",") if t.strip())
+    if typing.get_origin(hint) is Literal:
+        return text
+    try:
+        return _BOOLEANS[text.lower()] if hint is bool else hint(text)
+    except (KeyError, TypeError, ValueError):
+        kind = "bool (true or false)" if hint is bool else hint.__name__
+        raise ValueError(f"bad --set {item!r}: {name} takes a {kind}, got {text!r}") from None
+
+
+def parse_overrides(items: tuple[str, ...], config_class) -> dict:
+    """``FIELD=VALUE`` strings as overrides of ``config_class``'s fields, typed by its hints."""
+    hints = typing.get_type_hints(config_class)
+    out = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        if not sep or name not in hints:
+            raise ValueError(
+                f"bad --set {item!r}: expected FIELD=VALUE with FIELD in {sorted(hints)}"
+            )
+        out[name] = parse_value(item, name, hints[name], text)
+    return out

@@ -31,7 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_affordance import data, hexapod_sim, rl_envs, rl_physics, rl_results
+from mjx_affordance import configs, data, hexapod_sim, rl_envs, rl_physics, rl_results
 from mjx_affordance.envs import hexapod
 from mjx_affordance.envs import hexapod_constants as HC
 from mjx_affordance.envs import reacher_constants as RC
@@ -212,33 +212,7 @@ def parse_overrides(items: tuple[str, ...]) -> dict:
 
     Tuples are comma-separated (``policy_hidden=64,64``, ``action_spaces=raw``).
     """
-    defaults = RLConfig()
-    names = {f.name for f in dataclasses.fields(RLConfig)}
-    out = {}
-    for item in items:
-        name, sep, text = item.partition("=")
-        if not sep or name not in names:
-            raise ValueError(
-                f"bad --set {item!r}: expected FIELD=VALUE with FIELD in {sorted(names)}"
-            )
-        current = getattr(defaults, name)
-        try:
-            out[name] = _parse(current, text)
-        except (KeyError, ValueError):
-            kind = type(current).__name__
-            raise ValueError(f"bad --set {item!r}: {name} takes a {kind}, got {text!r}") from None
-    return out
-
-
-def _parse(current, text: str):
-    if isinstance(current, bool):
-        return {"1": True, "true": True, "yes": True, "0": False, "false": False, "no": False}[
-            text.lower()
-        ]
-    if isinstance(current, tuple):
-        items = tuple(t.strip() for t in text.split(",") if t.strip())
-        return tuple(int(t) for t in items) if isinstance(current[0], int) else items
-    return type(current)(text)
+    return configs.parse_overrides(items, RLConfig)
 
 
 # ---- the proposer -------------------------------------------------------------------------------
@@ -260,7 +234,7 @@ def _proposer(robot: str, algorithm_config, experiment_model, params) -> rl_envs
 
 def untrained_proposer(robot: str, preset: str = "tiny", seed: int = 0) -> rl_envs.Proposer:
     """A random, untrained proposer (and predictor) of an Algorithm-1 preset: for smoke tests."""
-    from mjx_affordance import configs, hexapod_training, training
+    from mjx_affordance import hexapod_training, training
 
     if robot == "reacher":
         config = configs.reacher_config(preset)
