@@ -161,3 +161,37 @@ def test_same_seed_same_result_and_vmap_equals_map():
     # The two seeds start from different proposers.
     assert not np.allclose(curves["loss"][0], curves["loss"][1])
     json.dumps(history)  # JSON-able as written
+
+
+def test_a_killed_ablation_keeps_its_finished_modes_and_resumes(tmp_path, monkeypatch):
+    tiny, trained = _TinyReacher(), []
+    tiny.evaluate = lambda params: {"free_min_spacing": 1.0}
+    steps = tiny.steps
+    tiny.steps = lambda mode, n: trained.append(mode) or steps(mode, n)
+    monkeypatch.setattr(ablation, "check_run", lambda run_dir, robot: tiny.config)
+    state = {"params": {"predictor": None}}
+    monkeypatch.setattr(ablation.pipeline, "load_run", lambda run_dir: (tiny.config, None, state))
+    monkeypatch.setattr(ablation, "_Reacher", lambda *args: tiny)
+    monkeypatch.setattr(ablation, "_versions", lambda: {})
+    config = ablation.AblationConfig(modes=("learned", "hybrid"), seeds=2, steps=2, eval_every=1)
+    out, run_dir = tmp_path / "out", tmp_path / "run"
+
+    def killed(*args):
+        raise KeyboardInterrupt  # the kill, after the first mode was written
+
+    with pytest.raises(KeyboardInterrupt):
+        ablation.run(config, out, run_dir, progress=lambda line: "hybrid: 1/" in line and killed())
+    first = json.loads((out / "metrics.json").read_text())
+    assert first["modes_finished"] == ["learned"] and trained == ["learned", "hybrid"]
+    with pytest.raises(FileExistsError, match="--resume"):
+        ablation.check_out(out)
+    with pytest.raises(ValueError, match="steps=2, this ablation has steps=4"):
+        ablation.run(dataclasses.replace(config, steps=4), out, run_dir, resume=True)
+    summary = ablation.run(config, out, run_dir, progress=str, resume=True)
+    assert trained == ["learned", "hybrid", "hybrid"]  # only the missing mode again
+    assert summary["modes_finished"] == ["learned", "hybrid"]
+    assert summary["per_mode"]["learned"] == first["per_mode"]["learned"]
+    history = json.loads((out / "history.json").read_text())["per_mode"]
+    # Both modes ran the same (learned) steps from the same start and keys: the same curves.
+    np.testing.assert_allclose(history["learned"]["loss"], history["hybrid"]["loss"], rtol=1e-6)
+    assert (out / "spread_vs_updates.png").exists()

@@ -14,7 +14,8 @@ evaluate_hexapod).
 Updates whose gradient is not finite are skipped (``optax.apply_if_finite``) and counted. This is
 the host loop: NOT pure (it times, probes and writes files).
 
-Writes ``OUT/metrics.json`` (per mode: mean and standard deviation over seeds of every metric,
+Every finished mode is kept in ``OUT/modes/<mode>.json``; ``--resume`` trains only the missing
+ones. Writes ``OUT/metrics.json`` (per mode: mean and standard deviation over seeds of every metric,
 physics steps, wall-clock, gradient norms; ``seeds``), ``OUT/history.json`` (per mode and seed:
 the training objective's spread, gradient norm and loss after every update, and the probed true
 spread) and ``OUT/spread_vs_updates.png``.
@@ -66,6 +67,8 @@ class AblationConfig:
     grid_side: int | None = None  # None: the run's
     proposer_batch: int | None = None  # reacher scenes per update; None: the run's
     proposer_lr: float | None = None  # None: the run's
+    eval_scenes: int | None = None  # reacher: obstacle scenes of each evaluation; None: the run's
+    walk_targets: int | None = None  # hexapod: walk targets of each evaluation; None: the run's
     scene_pool: int = 256  # reacher training scenes, the same for every mode and seed
     seed_batching: SeedBatching = "auto"  # auto: lax.map on the CPU, vmap elsewhere
     # Compile with XLA's lowest optimisation effort: 2-3x faster compiles of the MJX gradient
@@ -91,13 +94,14 @@ class AblationConfig:
             raise ValueError(
                 f"steps ({self.steps}) must be a multiple of eval_every ({self.eval_every})"
             )
-        for name, low in (("grid_side", 2), ("proposer_batch", 1)):
+        for name, low in (("grid_side", 2), ("proposer_batch", 1), ("eval_scenes", 1),
+                          ("walk_targets", 1)):  # fmt: skip
             if getattr(self, name) is not None:
                 _integer(self, name, low)
-        if self.robot == "hexapod" and self.proposer_batch is not None:
-            raise ValueError(
-                "proposer_batch is a reacher setting (the hexapod trains from one start)"
-            )
+        for name, robot in (("proposer_batch", "reacher"), ("eval_scenes", "reacher"),
+                            ("walk_targets", "hexapod")):  # fmt: skip
+            if getattr(self, name) is not None and self.robot != robot:
+                raise ValueError(f"{name} is a {robot} setting, not a {self.robot} one")
         if self.proposer_lr is not None and not self.proposer_lr > 0:
             raise ValueError(f"proposer_lr must be > 0, got {self.proposer_lr}")
         if self.seed_batching not in ("auto", "vmap", "map"):
@@ -172,7 +176,7 @@ class _Reacher:
     def __init__(self, run_config, predictor_params, ablation: AblationConfig):
         overrides = {
             name: getattr(ablation, name)
-            for name in ("grid_side", "proposer_batch", "proposer_lr")
+            for name in ("grid_side", "proposer_batch", "proposer_lr", "eval_scenes")
             if getattr(ablation, name) is not None
         }
         self.config = dataclasses.replace(run_config, **overrides).validate()
@@ -254,7 +258,7 @@ class _Hexapod:
 
         overrides = {
             name: getattr(ablation, name)
-            for name in ("grid_side", "proposer_lr")
+            for name in ("grid_side", "proposer_lr", "walk_targets")
             if getattr(ablation, name) is not None
         }
         self.config = dataclasses.replace(run_config, **overrides).validate()
@@ -359,13 +363,18 @@ FAST_COMPILE_OPTIONS = {  # XLA's lowest optimisation effort (AblationConfig.fas
 }
 
 
-def train_modes(robot, ablation: AblationConfig, progress=print) -> tuple[dict, dict, dict]:
+def train_modes(
+    robot, ablation: AblationConfig, progress=print, modes=None, on_mode=None
+) -> tuple[dict, dict, dict]:
     """Trains every mode's proposers (module docstring).
 
     Args:
       robot: the robot's ingredients (_Reacher or _Hexapod).
       ablation: the validated config.
       progress: called with one line of text per compiled call.
+      modes: the modes to train, in this order (default: ``ablation.modes``); a mode's result
+        does not depend on the others.
+      on_mode: called as ``on_mode(mode, params, history, timings)`` when a mode is done.
 
     Returns:
       (final proposer params {mode: params with a leading seed axis}, history {mode: curves},
@@ -385,7 +394,7 @@ def train_modes(robot, ablation: AblationConfig, progress=print) -> tuple[dict, 
     how = seed_batching(ablation)
     options = FAST_COMPILE_OPTIONS if ablation.fast_compile else None
     finals, history, timings = {}, {}, {}
-    for mode in ablation.modes:
+    for mode in ablation.modes if modes is None else modes:
         program = _batched(robot.steps(mode, ablation.eval_every), how)
         begin = time.perf_counter()
         shared = robot.shared()
@@ -428,6 +437,8 @@ def train_modes(robot, ablation: AblationConfig, progress=print) -> tuple[dict, 
             "physics_steps_per_seed": robot.physics_steps_per_update(mode) * ablation.steps,
             "skipped_updates": np.asarray(opt_state.total_notfinite).astype(int).tolist(),
         }
+        if on_mode is not None:
+            on_mode(mode, params, history[mode], timings[mode])
     return finals, history, timings
 
 
@@ -544,59 +555,151 @@ def check_run(run_dir: pathlib.Path, robot: str):
     return config
 
 
+MODES_DIR = "modes"  # OUT/modes/<mode>.json: one finished mode (run --resume keeps it)
+
+
+def _comparable(ablation: AblationConfig) -> dict:
+    """The settings a finished mode must share with a resumed ablation (all but the modes)."""
+    return {k: v for k, v in ablation.to_dict().items() if k != "modes"}
+
+
+def finished_modes(out: pathlib.Path, ablation: AblationConfig, run_dir) -> dict:
+    """{mode: record} of the modes already in ``out`` (``OUT/modes``) for a resumed ablation.
+
+    Raises ValueError naming the first setting that differs from the finished modes' (their
+    results would not be comparable) and FileExistsError for an ``out`` holding other files.
+    """
+    records = {}
+    for path in sorted((pathlib.Path(out) / MODES_DIR).glob("*.json")):
+        record = json.loads(path.read_text())
+        before, now = record["ablation"], _comparable(ablation)
+        for name in sorted(set(before) | set(now)):
+            if before.get(name) != now.get(name):
+                raise ValueError(
+                    f"cannot resume {out}: its finished modes have {name}={before.get(name)!r}, "
+                    f"this ablation has {name}={now.get(name)!r} (use a new --out or --overwrite)"
+                )
+        if record["run"] != str(run_dir):
+            raise ValueError(
+                f"cannot resume {out}: its finished modes come from the run {record['run']}, "
+                f"not {run_dir} (use a new --out or --overwrite)"
+            )
+        records[record["mode"]] = record
+    return records
+
+
+def check_out(out: pathlib.Path, resume: bool = False, overwrite: bool = False) -> None:
+    """Refuses (FileExistsError) an ``out`` that already holds ablation results, unless resumed
+    or overwritten (before anything is compiled)."""
+    out = pathlib.Path(out)
+    if resume and overwrite:
+        raise ValueError("choose one of resume and overwrite")
+    held = (out / "metrics.json").exists() or any((out / MODES_DIR).glob("*.json"))
+    if held and not (resume or overwrite):
+        raise FileExistsError(
+            f"{out} already holds ablation results: --resume keeps its finished modes, "
+            "--overwrite replaces them"
+        )
+
+
 def run(
     ablation: AblationConfig,
     out: pathlib.Path,
     run_dir: pathlib.Path | None = None,
     preset: str = "tiny",
     progress=print,
+    *,
+    resume: bool = False,
+    overwrite: bool = False,
 ) -> dict:
     """The ablation: trains (or loads) the run, every mode's proposers, evaluates, writes ``out``.
 
+    Every finished mode (trained and evaluated) is written to ``OUT/modes/<mode>.json`` and
+    ``metrics.json``, ``history.json`` and the plot are rewritten with the modes done so far, so a
+    killed ablation keeps its finished modes; ``resume`` trains only the missing ones.
+
     Args:
       ablation: the ablation's config (validated here, before anything is compiled).
-      out: the output directory (metrics.json, history.json, spread_vs_updates.png).
+      out: the output directory (metrics.json, history.json, spread_vs_updates.png, modes/).
       run_dir: a trained run of ``ablation.robot``; None trains one with ``preset`` into
         ``out / "run"`` first (resumed if it is already there).
       preset: the preset of that run.
+      resume: keep the modes already finished in ``out`` (same settings, same run).
+      overwrite: replace the ablation results in ``out``.
 
     Returns:
       The metrics.json content.
     """
     ablation = ablation.validate()
     out = pathlib.Path(out)
+    check_out(out, resume=resume, overwrite=overwrite)
     if run_dir is None:
         make = {"reacher": configs.reacher_config, "hexapod": configs.hexapod_config}
         run_config = make[ablation.robot](preset)
         run_dir = out / "run"
-        pipeline.train(run_config, run_dir, resume=True, show_progress=False)
     else:
-        check_run(run_dir, ablation.robot)
+        run_config = check_run(run_dir, ablation.robot)
+    records = finished_modes(out, ablation, run_dir) if resume else {}
+    if overwrite:
+        for name in ("metrics.json", "history.json", "spread_vs_updates.png"):
+            (out / name).unlink(missing_ok=True)
+        for path in (out / MODES_DIR).glob("*.json"):
+            path.unlink()
+    if run_dir == out / "run":
+        pipeline.train(run_config, run_dir, resume=True, show_progress=False)
     run_config, _, state = pipeline.load_run(run_dir)
     robot_class = _Reacher if ablation.robot == "reacher" else _Hexapod
     robot = robot_class(run_config, state["params"]["predictor"], ablation)
-    finals, history, timings = train_modes(robot, ablation, progress)
     seeds = list(range(ablation.first_seed, ablation.first_seed + ablation.seeds))
-    per_seed = {}
-    for mode, params in finals.items():
+
+    def finish(mode, params, history, timings):
         begin = time.perf_counter()
-        per_seed[mode] = (
+        per_seed = (
             [robot.evaluate(_index(params, i)) for i in range(len(seeds))]
             if ablation.evaluate
             else [{} for _ in seeds]
         )
-        timings[mode]["evaluate_s"] = time.perf_counter() - begin
+        timings = {**timings, "evaluate_s": time.perf_counter() - begin}
+        records[mode] = {
+            "mode": mode, "run": str(run_dir), "ablation": _comparable(ablation),
+            "history": history, "timings": timings, "metrics": per_seed,
+        }  # fmt: skip
+        (out / MODES_DIR).mkdir(parents=True, exist_ok=True)
+        checkpoint.write_atomic(out / MODES_DIR / f"{mode}.json", json.dumps(records[mode]))
+        summary = _write(out, ablation, run_dir, robot, records)
+        progress(f"{mode}: done; {len(records)} of {len(ablation.modes)} modes in {out}")
+        return summary
+
+    todo = [mode for mode in ablation.modes if mode not in records]
+    if not todo:
+        return _write(out, ablation, run_dir, robot, records)
+    train_modes(robot, ablation, progress, modes=todo, on_mode=finish)
+    return _write(out, ablation, run_dir, robot, records)
+
+
+def _write(out: pathlib.Path, ablation: AblationConfig, run_dir, robot, records: dict) -> dict:
+    """metrics.json, history.json and the plot of the finished modes (in ``ablation.modes``
+    order); returns the metrics.json content."""
+    seeds = list(range(ablation.first_seed, ablation.first_seed + ablation.seeds))
+    done = [mode for mode in ablation.modes if mode in records]
+    history = {mode: records[mode]["history"] for mode in done}
     summary = {
         "robot": ablation.robot,
         "run": str(run_dir),
         "seeds": seeds,
         "modes": list(ablation.modes),
+        "modes_finished": done,
         "proposer_updates": ablation.steps,
         "seed_batching": seed_batching(ablation),
         "ablation": ablation.to_dict(),
         "run_config": json.loads(robot.config.to_json()),
         "versions": _versions(),
-        "per_mode": summarise(per_seed, history, timings, seeds),
+        "per_mode": summarise(
+            {mode: records[mode]["metrics"] for mode in done},
+            history,
+            {mode: records[mode]["timings"] for mode in done},
+            seeds,
+        ),
     }
     curves = {
         "robot": ablation.robot,

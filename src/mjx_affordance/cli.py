@@ -106,6 +106,10 @@ class Ablate:
     e.g. --set eval_every=50 gradient.segment=1 gradient.clip_norm=10."""
     float64: bool = False
     """Run the physics in float64 (turns on jax_enable_x64 for the whole run)."""
+    resume: bool = False
+    """Keep the modes already finished in --out (same settings, same run); train the others."""
+    overwrite: bool = False
+    """Replace the ablation results in --out."""
     no_cache: bool = False
     """Turn JAX's persistent compilation cache off."""
 
@@ -187,7 +191,10 @@ def _ablate(args: Ablate) -> None:
     config = ablation.config_with_overrides(items, **fields)  # validates before any compile
     if args.run is not None:
         ablation.check_run(args.run, args.robot)
-    summary = ablation.run(config, args.out, args.run, args.preset)
+    ablation.check_out(args.out, resume=args.resume, overwrite=args.overwrite)
+    summary = ablation.run(
+        config, args.out, args.run, args.preset, resume=args.resume, overwrite=args.overwrite
+    )
     print(ablation.table(summary))
     print(f"metrics, curves and spread_vs_updates.png in {args.out}")
 

@@ -482,13 +482,15 @@ def run(
     history = rl_results.prepare_out(out, config, resume=resume, overwrite=overwrite)
     task = make_task(config, proposer)
     seeds = [config.seed + i for i in range(config.num_seeds)]
-    for space in config.action_spaces:
-        done = {r["seed"]: r for r in history.get(space, [])}
-        envs = None
-        for seed in seeds:
+    # Seed by seed, every action space in turn: a run stopped early keeps the arms balanced.
+    envs = {}
+    for seed in seeds:
+        for space in config.action_spaces:
+            done = {r["seed"]: r for r in history.get(space, [])}
             if seed not in done:
-                envs = envs or make_envs(config, task, space, proposer)
-                done[seed] = train_seed(config, *envs, seed)
+                if space not in envs:
+                    envs[space] = make_envs(config, task, space, proposer)
+                done[seed] = train_seed(config, *envs[space], seed)
                 history[space] = [done[s] for s in sorted(done)]
                 rl_results.write_history(out, history)
     runs = {space: [{r["seed"]: r for r in history[space]}[s] for s in seeds]
