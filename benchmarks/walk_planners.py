@@ -2,16 +2,17 @@
 
 Walks the run to random reachable targets (the true outcome grid at random omegas, key 123) with
 control.walk_to_targets: the learned planner re-planning in the walk's frame (``continue``) or
-from fresh policies (``restart``), over 20 and 100 targets, and the true planner (MJX forks) over
-20. Writes {mode_targets: median, mean, p90, max, targets, seconds} as JSON.
+from fresh policies (``restart``), the learned planner corrected by its error on the actual grid
+(``corrected``) and the actual grid's inverse map with omega held (``measured``), over 20 and 100
+targets, and the true planner (MJX forks) over 20. Writes {mode_targets: median, mean, p90, max, targets, seconds} as JSON.
 
 Example (the GPU run recorded in results/hexapod-paper/walk_planners.json):
   mjx-affordance train hexapod --preset paper --out runs/hx
   python benchmarks/walk_planners.py runs/hx walk_planners.json
 """
 
+import argparse
 import json
-import sys
 import time
 
 from mjx_affordance import platform
@@ -23,22 +24,28 @@ import numpy as np  # noqa: E402
 
 from mjx_affordance import control, hexapod_sim, pipeline  # noqa: E402
 
-MODES = (("continue", {}), ("restart", {"replan": "restart"}), ("true", {"planner": "true"}))
+MODES = (
+    ("continue", {}),
+    ("restart", {"replan": "restart"}),
+    ("corrected", {"planner": "corrected"}),
+    ("measured", {"planner": "measured"}),
+    ("true", {"planner": "true"}),
+)
 
 
-def main(run_dir: str, out: str) -> dict:
+def main(run_dir: str, out: str, modes=None, sizes=(20, 100)) -> dict:
     config, experiment, state = pipeline.load_run(run_dir)
     model, params = experiment.model, state["params"]
     sim = hexapod_sim.HexapodSimulator(config, model.nets.proposer.apply, model.grid)
     outcome = sim.grid_outcomes(params["proposer"], config.horizon)
     key = jax.random.key(123)
     results = {}
-    for n in (20, 100):
+    for n in sizes:
         targets = control.random_grid_targets(
             jax.random.fold_in(key, n), outcome["displacement"], n, config
         )
         for name, kwargs in MODES:
-            if name == "true" and n > 20:
+            if (name == "true" and n > 20) or (modes and name not in modes):
                 continue
             start = time.perf_counter()
             error = control.walk_to_targets(config, model, params, sim, targets, **kwargs)["error"]
@@ -57,4 +64,10 @@ def main(run_dir: str, out: str) -> dict:
 
 
 if __name__ == "__main__":
-    main(*sys.argv[1:3])
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run_dir")
+    parser.add_argument("out")
+    parser.add_argument("--modes", nargs="+", choices=[m for m, _ in MODES], default=None)
+    parser.add_argument("--targets", nargs="+", type=int, default=[20, 100])
+    args = parser.parse_args()
+    main(args.run_dir, args.out, args.modes, tuple(args.targets))

@@ -112,6 +112,10 @@ def test_walk_replan_modes_and_the_true_planner(full_run):
         "continue": control.walk_to_targets(config, model, params, sim, targets),
         "restart": control.walk_to_targets(config, model, params, sim, targets, replan="restart"),
         "true": control.walk_to_targets(config, model, params, sim, targets, planner="true"),
+        "measured": control.walk_to_targets(config, model, params, sim, targets, planner="measured"),
+        "corrected": control.walk_to_targets(
+            config, model, params, sim, targets, planner="corrected"
+        ),
     }
     for name, walk in walks.items():
         assert walk["path"].shape == (len(targets), config.horizon + 1, 2), name
@@ -125,6 +129,18 @@ def test_walk_replan_modes_and_the_true_planner(full_run):
     continued = sim.continued_outcomes(params["proposer"], rest, model.grid, config.horizon)
     outcome = sim.grid_outcomes(params["proposer"], config.horizon)
     np.testing.assert_allclose(continued, outcome["displacement"], atol=1e-4)
+    # The measured and corrected planners both invert the actual grid first, and the measured
+    # planner holds its omega; a target ON the actual grid is reached exactly by holding its node.
+    np.testing.assert_allclose(
+        walks["measured"]["omegas"][:, 0], walks["corrected"]["omegas"][:, 0], atol=1e-5
+    )
+    np.testing.assert_array_equal(
+        walks["measured"]["omegas"], np.repeat(walks["measured"]["omegas"][:, :1], config.horizon, 1)
+    )
+    node = control.walk_to_targets(
+        config, model, params, sim, outcome["displacement"][:1], planner="measured"
+    )
+    assert node["error"][0] < 1e-3 * max(1.0, float(np.abs(outcome["displacement"]).max()))
     with pytest.raises(ValueError, match="planner must be one of"):
         control.walk_to_targets(config, model, params, sim, targets, planner="oracle")
 

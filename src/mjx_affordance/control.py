@@ -16,7 +16,18 @@ Re-planning (``replan``):
 
 Planner (``planner``): ``"learned"`` predicts the grid through the predictor (the interface as
 the paper defines it); ``"true"`` simulates every grid policy's continuation in MJX from a copy
-of each world (G worlds per target): the interface's floor with a perfect predictor.
+of each world (G worlds per target): the interface's floor with a perfect predictor. Two planners
+use the ACTUAL outcome grid from rest, simulated once (G worlds, shared by every target, since
+every walk starts at rest):
+
+- ``"measured"``: omega from the inverse map of the actual grid, held for the whole walk (the
+  proposer's policy still closes the loop on the true state every time point): the paper's
+  "reach a target by interpolating the grid", without re-planning.
+- ``"corrected"``: the learned planner (``continue``) whose predicted grid is corrected by the
+  predictor's error on the grid from rest, ``(actual - predicted) * steps_left / horizon``: exact
+  at the start, fading as the walk goes on.
+
+These three always re-plan in the walk's frame (``continue``).
 """
 
 import functools
@@ -32,8 +43,8 @@ from mjx_affordance.envs import hexapod
 
 Replan = configs.WalkReplan
 REPLANS = get_args(configs.WalkReplan)
-Planner = Literal["learned", "true"]
-PLANNERS = ("learned", "true")
+Planner = Literal["learned", "true", "measured", "corrected"]
+PLANNERS = get_args(Planner)
 
 
 def make_planner(
@@ -114,7 +125,9 @@ def walk_to_targets(
     Args:
       plan: a planner from :func:`make_planner` (default: one for ``replan``).
       replan: "continue" or "restart" (module docstring); default ``config.walk_replan``.
-      planner: "learned" (the predictor) or "true" (MJX forks; always "continue").
+      planner: "learned" (the predictor), "true" (MJX forks), "measured" (the actual grid from
+        rest, omega held) or "corrected" (the predictor, corrected by its error on that grid);
+        module docstring.
 
     Returns:
       {"reached": [W, 2] final displacements, "error": [W] distances to the targets,
@@ -122,19 +135,34 @@ def walk_to_targets(
     """
     if planner not in PLANNERS:
         raise ValueError(f"planner must be one of {', '.join(PLANNERS)}; got {planner!r}")
+    if planner in ("true", "measured", "corrected"):
+        replan = "continue"
     plan = plan or make_planner(config, model, replan or config.walk_replan)
     plan_all = jax.jit(jax.vmap(plan, in_axes=(None, 0, 0, 0, None)))
     n = targets.shape[0]
     data = sim.start_batch(n)
     start = sim.sensors(data)
     state = start
+    invert = lambda grids: _invert_grids(grids, targets, model.side, model.symmetric)
+    if planner in ("measured", "corrected"):
+        actual = jnp.asarray(sim.grid_outcomes(params["proposer"], config.horizon)["displacement"])
     path, omegas = [np.zeros((n, 2))], []
     for t in range(config.horizon):
+        left = config.horizon - t
         if planner == "true":
-            omega = _true_plan(model, params, sim, data, targets, config.horizon - t)
+            omega = _true_plan(model, params, sim, data, targets, left)
+            action = sim.policy_actions(params["proposer"], state, omega)
+        elif planner == "measured":
+            if t == 0:
+                omega = invert(jnp.broadcast_to(actual, (n, *actual.shape)))
             action = sim.policy_actions(params["proposer"], state, omega)
         else:
-            omega, action, _ = plan_all(params, state, start, targets, config.horizon - t)
+            omega, action, predicted = plan_all(params, state, start, targets, left)
+            if planner == "corrected":
+                if t == 0:  # every world is at rest: its predicted grid is the one from rest
+                    correction = actual - predicted[0]
+                omega = invert(predicted + correction * (left / config.horizon))
+                action = sim.policy_actions(params["proposer"], state, omega)
         data, state = sim.step(data, action)
         path.append(np.asarray(hexapod_training.displacement(state, start)))
         omegas.append(np.asarray(omega))
