@@ -3,7 +3,8 @@
 Walks the run to random reachable targets (the true outcome grid at random omegas, key 123) with
 control.walk_to_targets: the learned planner re-planning in the walk's frame (``continue``) or
 from fresh policies (``restart``), the learned planner corrected by its error on the actual grid
-(``corrected``) and the actual grid's inverse map with omega held (``measured``), over 20 and 100
+(``corrected``) and the actual grid's inverse map with omega held (``measured``; ``_x2`` and
+``_x4``: the actual map measured on a lattice of cells 2 and 4 times smaller), over 20 and 100
 targets, and the true planner (MJX forks) over 20. Writes {mode_targets: median, mean, p90, max, targets, seconds} as JSON.
 
 Example (the GPU run recorded in results/hexapod-paper/walk_planners.json):
@@ -29,6 +30,8 @@ MODES = (
     ("restart", {"replan": "restart"}),
     ("corrected", {"planner": "corrected"}),
     ("measured", {"planner": "measured"}),
+    ("measured_x2", {"planner": "measured", "fine": 2}),  # the actual map, cells half the size
+    ("measured_x4", {"planner": "measured", "fine": 4}),
     ("true", {"planner": "true"}),
 )
 
@@ -48,6 +51,9 @@ def main(run_dir: str, out: str, modes=None, sizes=(20, 100)) -> dict:
             if (name == "true" and n > 20) or (modes and name not in modes):
                 continue
             start = time.perf_counter()
+            kwargs = dict(kwargs)
+            if "fine" in kwargs:
+                kwargs["measure_side"] = kwargs.pop("fine") * (config.grid_side - 1) + 1
             error = control.walk_to_targets(config, model, params, sim, targets, **kwargs)["error"]
             results[f"{name}_{n}"] = {
                 "median": float(np.median(error)),

@@ -141,6 +141,17 @@ def test_walk_replan_modes_and_the_true_planner(full_run):
         config, model, params, sim, outcome["displacement"][:1], planner="measured"
     )
     assert node["error"][0] < 1e-3 * max(1.0, float(np.abs(outcome["displacement"]).max()))
+    # The map measured on the grid's own lattice is the actual grid; a finer one plans too.
+    same = control.walk_to_targets(
+        config, model, params, sim, targets, planner="measured", measure_side=config.grid_side
+    )
+    np.testing.assert_allclose(same["omegas"], walks["measured"]["omegas"], atol=1e-5)
+    fine = control.walk_to_targets(
+        config, model, params, sim, targets, planner="measured", measure_side=2 * config.grid_side
+    )
+    assert np.all(np.isfinite(fine["error"])) and np.all(np.abs(fine["omegas"]) <= 1)
+    with pytest.raises(ValueError, match="measure_side is for the measured planner"):
+        control.walk_to_targets(config, model, params, sim, targets, measure_side=5)
     with pytest.raises(ValueError, match="planner must be one of"):
         control.walk_to_targets(config, model, params, sim, targets, planner="oracle")
 

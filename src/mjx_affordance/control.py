@@ -22,7 +22,10 @@ every walk starts at rest):
 
 - ``"measured"``: omega from the inverse map of the actual grid, held for the whole walk (the
   proposer's policy still closes the loop on the true state every time point): the paper's
-  "reach a target by interpolating the grid", without re-planning.
+  "reach a target by interpolating the grid", without re-planning. The proposer is a function of
+  a continuous omega, so the actual map can be measured on a finer lattice than the training
+  grid (``measure_side``, e.g. 13 for a 7 x 7 grid: cells of half the size) at no cost but
+  worlds.
 - ``"corrected"``: the learned planner (``continue``) whose predicted grid is corrected by the
   predictor's error on the grid from rest, ``(actual - predicted) * steps_left / horizon``: exact
   at the start, fading as the walk goes on.
@@ -118,6 +121,7 @@ def walk_to_targets(
     plan: Callable | None = None,
     replan: Replan | None = None,
     planner: Planner = "learned",
+    measure_side: int | None = None,
 ) -> dict:
     """Walks one robot per target [W, 2] (displacements from the rest state) for ``horizon``
     time points, re-planning from the true state before each.
@@ -128,6 +132,8 @@ def walk_to_targets(
       planner: "learned" (the predictor), "true" (MJX forks), "measured" (the actual grid from
         rest, omega held) or "corrected" (the predictor, corrected by its error on that grid);
         module docstring.
+      measure_side: the "measured" planner's lattice of omegas (measure_side^2 worlds, the
+        grid's value convention); default: the grid's side.
 
     Returns:
       {"reached": [W, 2] final displacements, "error": [W] distances to the targets,
@@ -143,9 +149,18 @@ def walk_to_targets(
     data = sim.start_batch(n)
     start = sim.sensors(data)
     state = start
-    invert = lambda grids: _invert_grids(grids, targets, model.side, model.symmetric)
-    if planner in ("measured", "corrected"):
+    if measure_side is not None and (planner != "measured" or measure_side < 2):
+        raise ValueError(
+            f"measure_side is for the measured planner, an integer >= 2; got {measure_side!r} "
+            f"with planner {planner!r}"
+        )
+    invert = lambda grids, side=model.side: _invert_grids(grids, targets, side, model.symmetric)
+    if planner == "corrected" or (planner == "measured" and measure_side is None):
         actual = jnp.asarray(sim.grid_outcomes(params["proposer"], config.horizon)["displacement"])
+    elif planner == "measured":  # the actual map on a finer lattice, from rest
+        lattice = grid.make_control_grid(measure_side, symmetric=model.symmetric)
+        rest = sim.start_batch(lattice.shape[0])
+        actual = sim.continued_outcomes(params["proposer"], rest, lattice, config.horizon)
     path, omegas = [np.zeros((n, 2))], []
     for t in range(config.horizon):
         left = config.horizon - t
@@ -154,7 +169,8 @@ def walk_to_targets(
             action = sim.policy_actions(params["proposer"], state, omega)
         elif planner == "measured":
             if t == 0:
-                omega = invert(jnp.broadcast_to(actual, (n, *actual.shape)))
+                side = model.side if measure_side is None else measure_side
+                omega = invert(jnp.broadcast_to(actual, (n, *actual.shape)), side)
             action = sim.policy_actions(params["proposer"], state, omega)
         else:
             omega, action, predicted = plan_all(params, state, start, targets, left)
