@@ -64,8 +64,8 @@ def main(run_dir: str, out: str, modes=None, sizes=(20, 100)) -> dict:
                 "seconds": time.perf_counter() - start,
             }
             print(name, n, results[f"{name}_{n}"], flush=True)
-    with open(out, "w") as f:
-        json.dump(results, f, indent=2)
+            with open(out, "w") as f:  # after every planner: a stopped run keeps its rows
+                json.dump(results, f, indent=2)
     return results
 
 
