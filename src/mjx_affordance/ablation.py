@@ -112,6 +112,11 @@ class AblationConfig:
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
+    @property
+    def seed_ids(self) -> list[int]:
+        """The seeds: first_seed, first_seed + 1, ... (``seeds`` of them)."""
+        return list(range(self.first_seed, self.first_seed + self.seeds))
+
 
 def _integer(config, name: str, low: int) -> None:
     value = getattr(config, name)
@@ -380,7 +385,7 @@ def train_modes(
       (final proposer params {mode: params with a leading seed axis}, history {mode: curves},
       timings {mode: {compile_s, train_s, probe_s, physics_steps_per_seed, skipped_updates}}).
     """
-    seeds = list(range(ablation.first_seed, ablation.first_seed + ablation.seeds))
+    seeds = ablation.seed_ids
     seed_keys = [jax.random.key(s) for s in seeds]
     init = [robot.init_proposer(jax.random.fold_in(k, 1)) for k in seed_keys]
     params0 = _stack(init)
@@ -638,7 +643,7 @@ def run(
         run_config = make[ablation.robot](preset)
         run_dir = out / "run"
     else:
-        run_config = check_run(run_dir, ablation.robot)
+        check_run(run_dir, ablation.robot)
     records = finished_modes(out, ablation, run_dir) if resume else {}
     if overwrite:
         for name in ("metrics.json", "history.json", "spread_vs_updates.png"):
@@ -650,15 +655,13 @@ def run(
     run_config, _, state = pipeline.load_run(run_dir)
     robot_class = _Reacher if ablation.robot == "reacher" else _Hexapod
     robot = robot_class(run_config, state["params"]["predictor"], ablation)
-    seeds = list(range(ablation.first_seed, ablation.first_seed + ablation.seeds))
+    summary = None
 
     def finish(mode, params, history, timings):
+        nonlocal summary
         begin = time.perf_counter()
-        per_seed = (
-            [robot.evaluate(_index(params, i)) for i in range(len(seeds))]
-            if ablation.evaluate
-            else [{} for _ in seeds]
-        )
+        seeds = range(ablation.seeds)
+        per_seed = [robot.evaluate(_index(params, i)) if ablation.evaluate else {} for i in seeds]
         timings = {**timings, "evaluate_s": time.perf_counter() - begin}
         records[mode] = {
             "mode": mode, "run": str(run_dir), "ablation": _comparable(ablation),
@@ -668,19 +671,18 @@ def run(
         checkpoint.write_atomic(out / MODES_DIR / f"{mode}.json", json.dumps(records[mode]))
         summary = _write(out, ablation, run_dir, robot, records)
         progress(f"{mode}: done; {len(records)} of {len(ablation.modes)} modes in {out}")
-        return summary
 
     todo = [mode for mode in ablation.modes if mode not in records]
-    if not todo:
+    if not todo:  # a resumed ablation that had finished: only its files are written again
         return _write(out, ablation, run_dir, robot, records)
     train_modes(robot, ablation, progress, modes=todo, on_mode=finish)
-    return _write(out, ablation, run_dir, robot, records)
+    return summary  # written by the last mode's finish
 
 
 def _write(out: pathlib.Path, ablation: AblationConfig, run_dir, robot, records: dict) -> dict:
     """metrics.json, history.json and the plot of the finished modes (in ``ablation.modes``
     order); returns the metrics.json content."""
-    seeds = list(range(ablation.first_seed, ablation.first_seed + ablation.seeds))
+    seeds = ablation.seed_ids
     done = [mode for mode in ablation.modes if mode in records]
     history = {mode: records[mode]["history"] for mode in done}
     summary = {

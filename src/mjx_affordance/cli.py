@@ -189,9 +189,7 @@ def _ablate(args: Ablate) -> None:
 
         jax.config.update("jax_enable_x64", True)
     config = ablation.config_with_overrides(items, **fields)  # validates before any compile
-    if args.run is not None:
-        ablation.check_run(args.run, args.robot)
-    ablation.check_out(args.out, resume=args.resume, overwrite=args.overwrite)
+    # run() checks --out and --run before anything is compiled.
     summary = ablation.run(
         config, args.out, args.run, args.preset, resume=args.resume, overwrite=args.overwrite
     )

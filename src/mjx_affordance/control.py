@@ -154,11 +154,12 @@ def walk_to_targets(
             f"measure_side is for the measured planner, an integer >= 2; got {measure_side!r} "
             f"with planner {planner!r}"
         )
-    invert = lambda grids, side=model.side: _invert_grids(grids, targets, side, model.symmetric)
+    side = model.side if measure_side is None else measure_side  # of the grid that is inverted
+    invert = lambda grids: _invert_grids(grids, targets, side, model.symmetric)
     if planner == "corrected" or (planner == "measured" and measure_side is None):
         actual = jnp.asarray(sim.grid_outcomes(params["proposer"], config.horizon)["displacement"])
-    elif planner == "measured":  # the actual map on a finer lattice, from rest
-        lattice = grid.make_control_grid(measure_side, symmetric=model.symmetric)
+    elif planner == "measured":  # the actual map on another lattice, from rest
+        lattice = grid.make_control_grid(side, symmetric=model.symmetric)
         rest = sim.start_batch(lattice.shape[0])
         actual = sim.continued_outcomes(params["proposer"], rest, lattice, config.horizon)
     path, omegas = [np.zeros((n, 2))], []
@@ -169,8 +170,7 @@ def walk_to_targets(
             action = sim.policy_actions(params["proposer"], state, omega)
         elif planner == "measured":
             if t == 0:
-                side = model.side if measure_side is None else measure_side
-                omega = invert(jnp.broadcast_to(actual, (n, *actual.shape)), side)
+                omega = invert(jnp.broadcast_to(actual, (n, *actual.shape)))
             action = sim.policy_actions(params["proposer"], state, omega)
         else:
             omega, action, predicted = plan_all(params, state, start, targets, left)
