@@ -5,7 +5,8 @@ control.walk_to_targets: the learned planner re-planning in the walk's frame (``
 from fresh policies (``restart``), the learned planner corrected by its error on the actual grid
 (``corrected``) and the actual grid's inverse map with omega held (``measured``; ``_x2`` and
 ``_x4``: the actual map measured on a lattice of cells 2 and 4 times smaller), over 20 and 100
-targets, and the true planner (MJX forks) over 20. Writes {mode_targets: median, mean, p90, max, targets, seconds} as JSON.
+targets, and the true planner (MJX forks) over 20. Writes {mode_targets: median, mean, p90,
+max, targets, seconds} as JSON.
 
 Example (the GPU run recorded in results/hexapod-paper/walk_planners.json):
   mjx-affordance train hexapod --preset paper --out runs/hx

@@ -85,7 +85,7 @@ def test_summaries_mean_and_sample_std():
     text = ablation.table(
         {"robot": "reacher", "per_mode": {"true": summary}}, ("free_min_spacing",)
     )
-    assert text.splitlines()[2].startswith("| true | 1.5 ± 0.71 | 200 |")
+    assert text.splitlines()[2].startswith("| true | 1.5 ± 0.71 | 0/1 | 200 |")
 
 
 class _TinyReacher:

@@ -108,14 +108,16 @@ def test_walk_replan_modes_and_the_true_planner(full_run):
     model, params = experiment.model, state["params"]
     sim = hexapod_sim.make_simulator(config, model.nets.proposer.apply, model.grid)
     targets = np.array([[0.4, -0.3], [-0.2, 0.5]], np.float32)[: config.walk_targets]
+
+    def walk(**kwargs):
+        return control.walk_to_targets(config, model, params, sim, targets, **kwargs)
+
     walks = {
-        "continue": control.walk_to_targets(config, model, params, sim, targets),
-        "restart": control.walk_to_targets(config, model, params, sim, targets, replan="restart"),
-        "true": control.walk_to_targets(config, model, params, sim, targets, planner="true"),
-        "measured": control.walk_to_targets(config, model, params, sim, targets, planner="measured"),
-        "corrected": control.walk_to_targets(
-            config, model, params, sim, targets, planner="corrected"
-        ),
+        "continue": walk(),
+        "restart": walk(replan="restart"),
+        "true": walk(planner="true"),
+        "measured": walk(planner="measured"),
+        "corrected": walk(planner="corrected"),
     }
     for name, walk in walks.items():
         assert walk["path"].shape == (len(targets), config.horizon + 1, 2), name
@@ -134,9 +136,8 @@ def test_walk_replan_modes_and_the_true_planner(full_run):
     np.testing.assert_allclose(
         walks["measured"]["omegas"][:, 0], walks["corrected"]["omegas"][:, 0], atol=1e-5
     )
-    np.testing.assert_array_equal(
-        walks["measured"]["omegas"], np.repeat(walks["measured"]["omegas"][:, :1], config.horizon, 1)
-    )
+    held = walks["measured"]["omegas"]
+    np.testing.assert_array_equal(held, np.repeat(held[:, :1], config.horizon, 1))
     node = control.walk_to_targets(
         config, model, params, sim, outcome["displacement"][:1], planner="measured"
     )

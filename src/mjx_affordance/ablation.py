@@ -497,33 +497,38 @@ def table(summary: dict, keys: tuple[str, ...] | None = None) -> str:
         for k in TABLE_KEYS[summary["robot"]] + ("final_true_min_spacing", "grad_norm_median")
         if all(k in m for m in modes.values())
     )
-    header = ["mode", *keys, "physics steps", "train s", "compile s"]
+    header = ["mode", *keys, "skipped updates", "physics steps", "train s", "compile s"]
     rows = ["| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
     for mode, m in modes.items():
         cells = [f"{m[k]['mean']:.3g} ± {m[k]['std']:.2g}" for k in keys]
-        cells += [f"{m['physics_steps']:.3g}", f"{m['wall_clock_train_s']:.1f}",
-                  f"{m['wall_clock_compile_s']:.1f}"]  # fmt: skip
+        cells += ["/".join(str(n) for n in m["skipped_updates"]), f"{m['physics_steps']:.3g}",
+                  f"{m['wall_clock_train_s']:.1f}", f"{m['wall_clock_compile_s']:.1f}"]  # fmt: skip
         rows.append("| " + " | ".join([mode, *cells]) + " |")
     return "\n".join(rows)
 
 
 def plot(history: dict, path: pathlib.Path, eval_every: int) -> pathlib.Path:
-    """spread_vs_updates.png: the probed true min spacing and the training objective's spread
-    (mean and +-std band over seeds) against proposer updates, per mode."""
+    """spread_vs_updates.png: the probed true min spacing, the training objective's spread (mean
+    and +-std band over seeds) and the gradient norm (median over seeds, log scale) against
+    proposer updates, per mode. Non-finite values (skipped updates) are left out."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (true_ax, train_ax) = plt.subplots(1, 2, figsize=(10, 3.6))
+    fig, (true_ax, train_ax, grad_ax) = plt.subplots(1, 3, figsize=(14, 3.6))
     for mode, curves in history["per_mode"].items():
-        spacing = np.asarray(curves["true_min_spacing"])
+        spacing = np.asarray(curves["true_min_spacing"], np.float64)
         x = np.arange(spacing.shape[1]) * eval_every
         _band(true_ax, x, spacing, mode)
-        spread = np.asarray(curves["spread"])
-        _band(train_ax, np.arange(1, spread.shape[1] + 1), spread, mode)
+        spread = np.asarray(curves["spread"], np.float64)
+        updates = np.arange(1, spread.shape[1] + 1)
+        _band(train_ax, updates, spread, mode)
+        grad = _finite_columns(np.asarray(curves["grad_norm"], np.float64))
+        grad_ax.plot(updates, _nan_reduce(np.nanmedian, grad), label=mode)
     true_ax.set(title="true min spacing of the grid", xlabel="proposer updates")
     train_ax.set(title="training objective's spread (own dynamics)", xlabel="proposer updates")
+    grad_ax.set(title="gradient norm (median over seeds)", xlabel="proposer updates", yscale="log")
     true_ax.legend()
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -532,8 +537,21 @@ def plot(history: dict, path: pathlib.Path, eval_every: int) -> pathlib.Path:
     return path
 
 
+def _finite_columns(values: np.ndarray) -> np.ndarray:
+    return np.where(np.isfinite(values), values, np.nan)
+
+
+def _nan_reduce(reduce, values: np.ndarray) -> np.ndarray:
+    """``reduce`` over seeds (axis 0), NaN where no seed is finite (without numpy's warning)."""
+    out = np.full(values.shape[1:], np.nan)
+    some = np.isfinite(values).any(axis=0)
+    out[some] = reduce(values[:, some], axis=0)
+    return out
+
+
 def _band(ax, x, values: np.ndarray, label: str) -> None:
-    mean, std = np.nanmean(values, axis=0), np.nanstd(values, axis=0)
+    values = _finite_columns(values)
+    mean, std = _nan_reduce(np.nanmean, values), _nan_reduce(np.nanstd, values)
     (line,) = ax.plot(x, mean, label=label)
     ax.fill_between(x, mean - std, mean + std, color=line.get_color(), alpha=0.2)
 

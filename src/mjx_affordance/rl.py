@@ -163,8 +163,9 @@ def _real(config, name: str, ok, text: str) -> None:
 
 
 # The paper presets are sized for one H100 (README, "RL on the affordance space": 2-3 minutes a
-# PPO run, estimated; the first run's set-up and compile alone took over 2 minutes); quick takes a few minutes on a 2-core CPU (C
-# MuJoCo physics); tiny is a smoke test (the tests and the notebook's tiny setting).
+# PPO run, estimated; the first run's set-up and compile alone took over 2 minutes); quick takes
+# a few minutes on a 2-core CPU (C MuJoCo physics); tiny is a smoke test (the tests and the
+# notebook's tiny setting).
 _HEXAPOD = dict(
     robot="hexapod", episode_length=HC.NUM_TIME_POINTS, success_radius=1.0, goal_source="disc",
     observe_image=False, unroll_length=HC.NUM_TIME_POINTS,
