@@ -195,3 +195,4 @@ def test_a_killed_ablation_keeps_its_finished_modes_and_resumes(tmp_path, monkey
     # Both modes ran the same (learned) steps from the same start and keys: the same curves.
     np.testing.assert_allclose(history["learned"]["loss"], history["hybrid"]["loss"], rtol=1e-6)
     assert (out / "spread_vs_updates.png").exists()
+    assert json.loads((out / "config.json").read_text())["ablation"]["steps"] == config.steps

@@ -15,10 +15,12 @@ Updates whose gradient is not finite are skipped (``optax.apply_if_finite``) and
 the host loop: NOT pure (it times, probes and writes files).
 
 Every finished mode is kept in ``OUT/modes/<mode>.json``; ``--resume`` trains only the missing
-ones. Writes ``OUT/metrics.json`` (per mode: mean and standard deviation over seeds of every metric,
-physics steps, wall-clock, gradient norms; ``seeds``), ``OUT/history.json`` (per mode and seed:
-the training objective's spread, gradient norm and loss after every update, and the probed true
-spread) and ``OUT/spread_vs_updates.png``.
+ones. Writes ``OUT/config.json`` (the ablation's and the run's settings), ``OUT/metrics.json``
+(per mode: mean and standard deviation over seeds of every metric, physics steps, wall-clock,
+gradient norms; ``seeds``), ``OUT/history.json`` (per mode and seed: the training objective's
+spread, gradient norm and loss after every update, and the probed true spread) and
+``OUT/spread_vs_updates.png`` (the probed and training spreads and the gradient norm against
+updates).
 """
 
 import dataclasses
@@ -698,8 +700,8 @@ def run(
 
 
 def _write(out: pathlib.Path, ablation: AblationConfig, run_dir, robot, records: dict) -> dict:
-    """metrics.json, history.json and the plot of the finished modes (in ``ablation.modes``
-    order); returns the metrics.json content."""
+    """config.json (the ablation's and the run's settings), metrics.json, history.json and the
+    plot of the finished modes (in ``ablation.modes`` order); returns the metrics.json content."""
     seeds = ablation.seed_ids
     done = [mode for mode in ablation.modes if mode in records]
     history = {mode: records[mode]["history"] for mode in done}
@@ -728,7 +730,9 @@ def _write(out: pathlib.Path, ablation: AblationConfig, run_dir, robot, records:
         "probe_updates": list(range(0, ablation.steps + 1, ablation.eval_every)),
         "per_mode": history,
     }
+    config = {key: summary[key] for key in ("robot", "run", "ablation", "run_config")}
     out.mkdir(parents=True, exist_ok=True)
+    checkpoint.write_atomic(out / "config.json", json.dumps(config, indent=2))
     checkpoint.write_atomic(out / "metrics.json", json.dumps(summary, indent=2))
     checkpoint.write_atomic(out / "history.json", json.dumps(curves))
     plot(curves, out / "spread_vs_updates.png", ablation.eval_every)
