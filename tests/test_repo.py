@@ -1,7 +1,9 @@
-"""The README's set-up commands and CI agree."""
+"""The README's set-up commands and CI agree; the code passes the linter."""
 
 import pathlib
 import re
+import subprocess
+import sys
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -18,3 +20,13 @@ def test_ci_runs_the_readme_test_command():
     assert "mjx-affordance train reacher --preset quick" in install_and_run
     assert "pytest" in install_and_test
     assert install_and_test in (ROOT / ".ci" / "run").read_text()
+
+
+def test_the_code_passes_the_linter():
+    """``ruff check`` and ``ruff format --check`` (pyproject.toml's settings) are clean."""
+    paths = [str(ROOT / name) for name in ("src", "tests", "benchmarks")]
+    for command in (["check", "--no-cache"], ["format", "--check", "--no-cache"]):
+        done = subprocess.run(
+            [sys.executable, "-m", "ruff", *command, *paths], capture_output=True, text=True
+        )
+        assert done.returncode == 0, done.stdout + done.stderr
