@@ -196,3 +196,8 @@ def test_a_killed_ablation_keeps_its_finished_modes_and_resumes(tmp_path, monkey
     np.testing.assert_allclose(history["learned"]["loss"], history["hybrid"]["loss"], rtol=1e-6)
     assert (out / "spread_vs_updates.png").exists()
     assert json.loads((out / "config.json").read_text())["ablation"]["steps"] == config.steps
+    # --overwrite killed before its first mode finished: nothing of the old results is left.
+    with pytest.raises(KeyboardInterrupt):
+        ablation.run(config, out, run_dir, progress=lambda line: killed(), overwrite=True)
+    assert not any((out / name).exists() for name in ablation.SUMMARY_FILES)
+    assert not any((out / ablation.MODES_DIR).glob("*.json"))

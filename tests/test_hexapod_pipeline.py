@@ -109,15 +109,15 @@ def test_walk_replan_modes_and_the_true_planner(full_run):
     sim = hexapod_sim.make_simulator(config, model.nets.proposer.apply, model.grid)
     targets = np.array([[0.4, -0.3], [-0.2, 0.5]], np.float32)[: config.walk_targets]
 
-    def walk(**kwargs):
-        return control.walk_to_targets(config, model, params, sim, targets, **kwargs)
+    def walk_to(goals=targets, **kwargs):
+        return control.walk_to_targets(config, model, params, sim, goals, **kwargs)
 
     walks = {
-        "continue": walk(),
-        "restart": walk(replan="restart"),
-        "true": walk(planner="true"),
-        "measured": walk(planner="measured"),
-        "corrected": walk(planner="corrected"),
+        "continue": walk_to(),
+        "restart": walk_to(replan="restart"),
+        "true": walk_to(planner="true"),
+        "measured": walk_to(planner="measured"),
+        "corrected": walk_to(planner="corrected"),
     }
     for name, walk in walks.items():
         assert walk["path"].shape == (len(targets), config.horizon + 1, 2), name
@@ -138,23 +138,17 @@ def test_walk_replan_modes_and_the_true_planner(full_run):
     )
     held = walks["measured"]["omegas"]
     np.testing.assert_array_equal(held, np.repeat(held[:, :1], config.horizon, 1))
-    node = control.walk_to_targets(
-        config, model, params, sim, outcome["displacement"][:1], planner="measured"
-    )
+    node = walk_to(outcome["displacement"][:1], planner="measured")
     assert node["error"][0] < 1e-3 * max(1.0, float(np.abs(outcome["displacement"]).max()))
     # The map measured on the grid's own lattice is the actual grid; a finer one plans too.
-    same = control.walk_to_targets(
-        config, model, params, sim, targets, planner="measured", measure_side=config.grid_side
-    )
+    same = walk_to(planner="measured", measure_side=config.grid_side)
     np.testing.assert_allclose(same["omegas"], walks["measured"]["omegas"], atol=1e-5)
-    fine = control.walk_to_targets(
-        config, model, params, sim, targets, planner="measured", measure_side=2 * config.grid_side
-    )
+    fine = walk_to(planner="measured", measure_side=2 * config.grid_side)
     assert np.all(np.isfinite(fine["error"])) and np.all(np.abs(fine["omegas"]) <= 1)
     with pytest.raises(ValueError, match="measure_side is for the measured planner"):
-        control.walk_to_targets(config, model, params, sim, targets, measure_side=5)
+        walk_to(measure_side=5)
     with pytest.raises(ValueError, match="planner must be one of"):
-        control.walk_to_targets(config, model, params, sim, targets, planner="oracle")
+        walk_to(planner="oracle")
 
 
 @pytest.mark.parametrize(

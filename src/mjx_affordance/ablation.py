@@ -581,6 +581,8 @@ def check_run(run_dir: pathlib.Path, robot: str):
 
 
 MODES_DIR = "modes"  # OUT/modes/<mode>.json: one finished mode (run --resume keeps it)
+# The files _write rewrites from the finished modes (--overwrite removes them).
+SUMMARY_FILES = ("config.json", "metrics.json", "history.json", "spread_vs_updates.png")
 
 
 def _comparable(ablation: AblationConfig) -> dict:
@@ -666,7 +668,7 @@ def run(
         check_run(run_dir, ablation.robot)
     records = finished_modes(out, ablation, run_dir) if resume else {}
     if overwrite:
-        for name in ("metrics.json", "history.json", "spread_vs_updates.png"):
+        for name in SUMMARY_FILES:
             (out / name).unlink(missing_ok=True)
         for path in (out / MODES_DIR).glob("*.json"):
             path.unlink()

@@ -141,6 +141,11 @@ def walk_to_targets(
     """
     if planner not in PLANNERS:
         raise ValueError(f"planner must be one of {', '.join(PLANNERS)}; got {planner!r}")
+    if measure_side is not None and (planner != "measured" or measure_side < 2):
+        raise ValueError(
+            f"measure_side is for the measured planner, an integer >= 2; got {measure_side!r} "
+            f"with planner {planner!r}"
+        )
     if planner in ("true", "measured", "corrected"):
         replan = "continue"
     plan = plan or make_planner(config, model, replan or config.walk_replan)
@@ -149,11 +154,6 @@ def walk_to_targets(
     data = sim.start_batch(n)
     start = sim.sensors(data)
     state = start
-    if measure_side is not None and (planner != "measured" or measure_side < 2):
-        raise ValueError(
-            f"measure_side is for the measured planner, an integer >= 2; got {measure_side!r} "
-            f"with planner {planner!r}"
-        )
     side = model.side if measure_side is None else measure_side  # of the grid that is inverted
     invert = lambda grids: _invert_grids(grids, targets, side, model.symmetric)
     if planner == "corrected" or (planner == "measured" and measure_side is None):
