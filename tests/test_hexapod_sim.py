@@ -4,6 +4,7 @@ One simulator (tiny preset, batch = G = 9 worlds) serves every test, so its one 
 (one time point for 9 worlds) is compiled once; hexapod.rollout adds one more (one world).
 """
 
+import dataclasses
 import warnings
 
 import jax
@@ -109,6 +110,29 @@ def test_proposer_playouts_add_bounded_noise(sim, proposer):
     n = CONFIG.proposer_noise
     assert np.all(np.abs(noise) <= n + 1e-5)
     assert np.std(noise) > 0.5 * n / np.sqrt(3)  # U(-n, n) has std n / sqrt(3)
+
+
+def test_proposer_playouts_switch_omegas(sim, proposer, monkeypatch):
+    key = jax.random.key(7)
+    held = np.asarray(sim.playout_omegas(key))  # omega_switch_prob = 0: the grid point, held
+    assert held.shape == (G, CONFIG.playout_length, 2)
+    np.testing.assert_array_equal(held, np.broadcast_to(held[:, :1], held.shape))
+    np.testing.assert_array_equal(held[:, 0], sim.grid[sim.grid_assignment(key)])
+    monkeypatch.setattr(sim, "config", dataclasses.replace(CONFIG, omega_switch_prob=1.0))
+    omegas = np.asarray(sim.playout_omegas(key))
+    np.testing.assert_array_equal(omegas[:, 0], held[:, 0])  # the first time point: the grid
+    assert np.all(omegas[:, 1:] != omegas[:, :-1]) and np.all(np.abs(omegas) <= 1)
+    # Each time point's action follows that time point's omega, closed loop on the true state.
+    starts, actions, states = sim.proposer_playouts(proposer[1], key, noise=0.0)
+    history = jnp.concatenate([starts[:, None], states[:, :-1]], axis=1)
+    for t in range(CONFIG.playout_length):
+        expected = _proposals(proposer, history[:, t], omegas[:, t])
+        np.testing.assert_allclose(actions[:, t], expected, atol=1e-5)
+    # A world switches at a time point with probability p (45 draws a key here).
+    monkeypatch.setattr(sim, "config", dataclasses.replace(CONFIG, omega_switch_prob=0.5))
+    drawn = np.stack([np.asarray(sim.playout_omegas(jax.random.key(k))) for k in range(10)])
+    switched = np.any(drawn[:, :, 1:] != drawn[:, :, :-1], axis=-1)
+    assert 0.35 < switched.mean() < 0.65
 
 
 def test_every_grid_point_is_chosen(sim):

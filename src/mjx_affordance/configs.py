@@ -203,6 +203,10 @@ class HexapodConfig:
     # every coefficient (original: U(-0.0025, 0.0025), ~20 near-copies of each policy; larger
     # noise explores around the grid).
     proposer_noise: float = 0.025
+    # Per time point after the first, the probability that a proposer playout switches to a fresh
+    # omega ~ U(-1, 1)^2 (hexapod_sim.playout_omegas): data from the states a re-planning walk
+    # visits. 0: every playout holds its grid point (the original).
+    omega_switch_prob: float = 0.0
     collect_batch: int = 1000  # worlds per MJX call
     # Physics (hexapod_sim.make_simulator): "mjx", "mujoco" (C MuJoCo's threaded rollout, float64;
     # several times faster than MJX on a CPU, no physics compiles) or "auto" (mujoco on a CPU).
@@ -270,6 +274,8 @@ class HexapodConfig:
                      "regulariser_on_spacing"):  # fmt: skip
             if not _number(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if not 0 <= _number(self, "omega_switch_prob") <= 1:
+            raise ValueError(f"omega_switch_prob must be in [0, 1], got {self.omega_switch_prob}")
         if self.horizon > self.playout_length:
             raise ValueError(
                 f"horizon ({self.horizon}) must be <= playout_length ({self.playout_length})"

@@ -310,12 +310,16 @@ class HexapodSimulator:
 
         Each world runs the proposer at its grid point (``grid_assignment(key)``) for L time
         points, closed loop on the TRUE state: action_t = proposer(params, state_t relative to
-        the start, omega) + U(-n, n) per coefficient. (The original simulated 49 open-loop
-        imagined plans with ~0 noise, playout i taking plan i % 49.)
+        the start, omega_t) + U(-n, n) per coefficient. (The original simulated 49 open-loop
+        imagined plans with ~0 noise, playout i taking plan i % 49.) With
+        ``config.omega_switch_prob`` = p > 0, before each time point after the first a world
+        switches, with probability p, to a fresh omega ~ U(-1, 1)^2 and keeps it until its next
+        switch (:meth:`playout_omegas`): the states a re-planning walk visits (control.py), which
+        constant-omega playouts never reach.
 
         Args:
           proposer_params: the proposer's parameters.
-          key: PRNG key (grid points and noise).
+          key: PRNG key (grid points, switches and noise).
           noise: n; default ``config.proposer_noise`` (changing it does not recompile).
 
         Returns:
@@ -323,20 +327,37 @@ class HexapodSimulator:
           [B, L, 24] after each time point, relative to the start.
         """
         n = self.config.proposer_noise if noise is None else noise
-        omegas = self.grid[self.grid_assignment(key)]
+        omegas = self.playout_omegas(key)
         shape = (self.batch, self.config.playout_length, C.ACTION_SIZE)
         noises = n * jax.random.uniform(jax.random.split(key)[1], shape, minval=-1.0, maxval=1.0)
         actions, states, _ = self._closed_loop(proposer_params, omegas, noises)
         return self._starts(self.batch), actions, states
 
+    def playout_omegas(self, key: jax.Array) -> jax.Array:
+        """The omega of each world at each time point of ``proposer_playouts(params, key)``,
+        [B, L, 2]: its grid point (``grid_assignment(key)``), then fresh U(-1, 1)^2 omegas at
+        its switches (``config.omega_switch_prob`` per time point after the first)."""
+        first = self.grid[self.grid_assignment(key)]
+        length, p = self.config.playout_length, self.config.omega_switch_prob
+        if p == 0:
+            return jnp.broadcast_to(first[:, None], (self.batch, length, 2))
+        switch_key, fresh_key = jax.random.split(jax.random.fold_in(key, 1))
+        switches = jax.random.bernoulli(switch_key, p, (self.batch, length))
+        fresh = jax.random.uniform(fresh_key, (self.batch, length, 2), minval=-1.0, maxval=1.0)
+        omegas = [first]
+        for t in range(1, length):
+            omegas.append(jnp.where(switches[:, t, None], fresh[:, t], omegas[-1]))
+        return jnp.stack(omegas, axis=1)
+
     def _closed_loop(self, params, omegas, noises):
-        """Closed-loop playouts of W worlds from rest: actions [W, T, 36], relative states
-        [W, T, 24] and qpos [W, T * 200, nq]."""
+        """Closed-loop playouts of W worlds from rest, omegas [W, 2] (held) or [W, T, 2] (per
+        time point): actions [W, T, 36], relative states [W, T, 24] and qpos [W, T * 200, nq]."""
         data_batch = self.start_batch(omegas.shape[0])
         states_t = jnp.broadcast_to(self.start_state, (omegas.shape[0], C.SENSOR_SIZE))
         actions, states, qpos = [], [], []
         for t in range(noises.shape[1]):
-            actions.append(self._actions(params, states_t, omegas, noises[:, t]))
+            omegas_t = omegas[:, t] if omegas.ndim == 3 else omegas
+            actions.append(self._actions(params, states_t, omegas_t, noises[:, t]))
             data_batch, states_t, qpos_t = self._physics(data_batch, actions[-1])
             states.append(self._relative(states_t))
             qpos.append(qpos_t)
