@@ -158,6 +158,7 @@ def test_walk_replan_modes_and_the_true_planner(full_run):
         ("min_cycles", 3, "min_cycles"),
         ("proposer_noise", -0.1, "proposer_noise must be >= 0"),
         ("omega_switch_prob", 1.5, r"omega_switch_prob must be in \[0, 1\]"),
+        ("predictor_mid_starts", -0.5, r"predictor_mid_starts must be in \[0, 1\]"),
         ("nll_form", "gauss", "nll_form must be one of"),
         ("test_size", 0, "test_size must be an integer >= 1"),
         ("walk_replan", "jump", "walk_replan must be one of"),

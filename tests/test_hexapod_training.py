@@ -161,6 +161,33 @@ def test_predictor_loss_equals_hand_written_unroll(model, params):
     np.testing.assert_allclose(metrics["mean_variance"], np.mean(variance), rtol=1e-5)
 
 
+def test_predictor_loss_mid_starts_unroll_from_recorded_states(model, params):
+    starts, actions = _normal(5, 2, 24), _normal(6, 2, LENGTH, 36, scale=0.2)
+    targets = _normal(7, 2, LENGTH, 24)
+    key = jax.random.key(8)
+    loss, metrics = jax.jit(
+        lambda p, k: ht.predictor_loss(model, p, starts, actions, targets, k, "standard", 1.0)
+    )(params["predictor"], key)
+    # Every playout starts mid-way (probability 1): from its recorded state after time point k,
+    # k in 1..T-1 from the key's second split, with the raw sigma reset; the loss covers the
+    # T - k time points after it.
+    _, offset_key, noise_key = jax.random.split(key, 3)
+    offsets = np.asarray(jax.random.randint(offset_key, (2,), 1, LENGTH))
+    assert set(offsets) <= set(range(1, LENGTH))
+    step = jax.jit(model.nets.predictor.apply)
+    sq_errors, variances = [], []
+    for b, playout_key in enumerate(jax.random.split(noise_key, 2)):
+        k = offsets[b]
+        state, raw = targets[b, k - 1], np.full(24, networks.INITIAL_RAW_SIGMA, np.float32)
+        for t, step_key in enumerate(jax.random.split(playout_key, LENGTH)[: LENGTH - k]):
+            state, raw = step(params["predictor"], state, raw, actions[b, k + t], key=step_key)
+            sq_errors.append((state - targets[b, k + t]) ** 2)
+            variances.append(losses.variance_from_raw(raw))
+    sq_error, variance = np.stack(sq_errors), np.stack(variances)
+    np.testing.assert_allclose(loss, 0.5 * np.mean(sq_error / variance + np.log(variance)), 1e-5)
+    np.testing.assert_allclose(metrics["mse"], np.mean(sq_error), rtol=1e-5)
+
+
 def _linear_dataset(capacity: int, size: int) -> ht.HexapodDataset:
     """Playouts of fixed random dynamics state_t+1 = state_t + 0.1 tanh(action_t @ W)."""
     weights = _normal(9, 36, 24, scale=0.5)

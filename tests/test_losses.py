@@ -113,6 +113,16 @@ def test_gaussian_nll_by_hand():
         losses.gaussian_nll(mean, raw, target, form="paper")
 
 
+def test_gaussian_nll_weights_are_a_weighted_mean():
+    mean, raw, target = jnp.zeros(3), jnp.array([0.0, 1.0, 2.0]), jnp.array([1.0, 2.0, 9.0])
+    weight = jnp.array([1.0, 1.0, 0.0])  # the last element is not covered
+    loss, metrics = losses.gaussian_nll(mean, raw, target, form="standard", weight=weight)
+    expected, expected_metrics = losses.gaussian_nll(mean[:2], raw[:2], target[:2], form="standard")
+    np.testing.assert_allclose(loss, expected, rtol=1e-6)
+    for name in ("mse", "mean_variance"):
+        np.testing.assert_allclose(metrics[name], expected_metrics[name], rtol=1e-6)
+
+
 def test_gaussian_nll_minimisers():
     # original form is minimised at var = 2 (y - mu)^2, the standard NLL at var = (y - mu)^2.
     def best_variance(form):

@@ -225,6 +225,10 @@ class HexapodConfig:
     action_scale: float = 0.3  # proposer bound: 0.3 tanh
     # Predictor: Gaussian NLL over multi-step unrolls from the playout start (the rest state).
     nll_form: NllForm = "standard"
+    # The probability that an unroll starts mid-playout, from the recorded state after a random
+    # time point (hexapod_training.predictor_loss): the starts of a walk's re-plans, which read the
+    # true state mid-walk. 0: every unroll starts at rest.
+    predictor_mid_starts: float = 0.0
     predictor_epochs_first: int = 100  # cycle 0, from scratch (original: 30-100, "a few hundred")
     predictor_epochs: int = 20  # later cycles (original: "~10 near convergence")
     predictor_batch: int = 50  # playouts per step (original 20)
@@ -274,8 +278,9 @@ class HexapodConfig:
                      "regulariser_on_spacing"):  # fmt: skip
             if not _number(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
-        if not 0 <= _number(self, "omega_switch_prob") <= 1:
-            raise ValueError(f"omega_switch_prob must be in [0, 1], got {self.omega_switch_prob}")
+        for name in ("omega_switch_prob", "predictor_mid_starts"):
+            if not 0 <= _number(self, name) <= 1:
+                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if self.horizon > self.playout_length:
             raise ValueError(
                 f"horizon ({self.horizon}) must be <= playout_length ({self.playout_length})"

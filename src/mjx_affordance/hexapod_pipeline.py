@@ -100,8 +100,9 @@ class HexapodExperiment:
             config, model.nets.proposer.apply, model.grid, mesh=self.mesh
         )
         epoch = hexapod_training.make_predictor_epoch(
-            model, predictor_opt, config.predictor_batch, config.nll_form, config.test_size
-        )
+            model, predictor_opt, config.predictor_batch, config.nll_form, config.test_size,
+            config.predictor_mid_starts,
+        )  # fmt: skip
         test = hexapod_training.make_test_metrics(model, config.test_size, config.nll_form)
         steps = hexapod_training.make_proposer_steps(model, proposer_opt, config, _PROPOSER_CHUNK)
         imagine = lambda params, start: hexapod_training.imagine_grid(

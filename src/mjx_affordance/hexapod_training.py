@@ -158,12 +158,17 @@ def predictor_loss(
     targets: jax.Array,
     key: jax.Array,
     nll_form: str,
+    mid_starts: float = 0.0,
 ) -> tuple[jax.Array, Metrics]:
     """Gaussian NLL of noisy recurrent unrolls over a batch of playouts (original-code.md 3.5).
 
-    Unlike the original, which started after the first random action, every unroll starts from the
+    Unlike the original, which started after the first random action, an unroll starts from the
     playout's start (the rest state the proposer plans from) and covers all T time points.
-    Playout b uses the noise key ``jax.random.split(key, B)[b]``.
+    With ``mid_starts`` = f > 0, each playout's unroll starts instead, with probability f, from
+    its recorded state after a random time point k in 1..T-1 (raw sigma reset, as every plan
+    starts) and covers the T - k time points after it: the starts of a walk's re-plans
+    (control.py), which read the true state mid-walk. Playout b uses the noise key
+    ``jax.random.split(key, B)[b]`` (with mid starts, of the key's third split).
 
     Args:
       model: the run's networks.
@@ -173,15 +178,37 @@ def predictor_loss(
       targets: [B, T, 24] states after each action.
       key: the input-noise key.
       nll_form: "standard" or "original" (losses.gaussian_nll).
+      mid_starts: f, the probability of a mid-playout start (static).
 
     Returns:
-      ([] NLL, metrics nll, mse, mean_variance), means over B x T x 24.
+      ([] NLL, metrics nll, mse, mean_variance), means over the B x T x 24 predicted values (the
+      time points each unroll covers).
     """
+    weight = None
+    b, t = actions.shape[:2]
+    if mid_starts > 0 and t > 1:
+        pick_key, offset_key, key = jax.random.split(key, 3)
+        mid = jax.random.uniform(pick_key, (b,)) < mid_starts
+        offsets = jnp.where(mid, jax.random.randint(offset_key, (b,), 1, t), 0)
+        starts, actions, targets, weight = jax.vmap(_from_time_point)(
+            starts, actions, targets, offsets
+        )
     keys = jax.random.split(key, starts.shape[0])
     means, raw_sigmas = jax.vmap(predict_rollout, in_axes=(None, None, 0, 0, 0))(
         model, predictor_params, starts, actions, keys
     )
-    return losses.gaussian_nll(means, raw_sigmas, targets, form=nll_form)
+    return losses.gaussian_nll(means, raw_sigmas, targets, form=nll_form, weight=weight)
+
+
+def _from_time_point(start, actions, targets, k):
+    """One playout seen from its state after time point k (k = 0: the start): (start [24],
+    actions [T, 36], targets [T, 24], weight [T, 1]), shifted by k, the last k time points
+    repeated and weighted 0."""
+    t = actions.shape[0]
+    start = jnp.where(k > 0, targets[jnp.maximum(k - 1, 0)], start)
+    index = jnp.minimum(jnp.arange(t) + k, t - 1)
+    weight = (jnp.arange(t) < t - k).astype(targets.dtype)[:, None]
+    return start, actions[index], targets[index], weight
 
 
 def held_out_size(config: configs.HexapodConfig) -> int:
@@ -205,13 +232,19 @@ def split_order(key: jax.Array, dataset: HexapodDataset) -> jax.Array:
 
 
 def make_predictor_epoch(
-    model: HexapodModel, optimizer, batch: int, nll_form: str, test_size: int = 0
+    model: HexapodModel,
+    optimizer,
+    batch: int,
+    nll_form: str,
+    test_size: int = 0,
+    mid_starts: float = 0.0,
 ) -> Callable:
     """``epoch(params, opt_state, dataset, order, key) -> (params, opt_state, metrics)``.
 
     One pass over a fresh permutation of the valid rows of ``order`` except the held-out
     ``order[:test_size]`` (default 0: the original trains on everything), in batches of ``batch``
-    playouts with the last partial batch dropped; one optimizer step per batch. The number of
+    playouts with the last partial batch dropped; one optimizer step per batch (the loss:
+    :func:`predictor_loss` with ``mid_starts``). The number of
     batches, (size - test_size) // batch, is traced, so a growing dataset does not retrace.
     Metrics: nll and mse means over the epoch's batches (NaN if no batch ran).
     """
@@ -233,6 +266,7 @@ def make_predictor_epoch(
                 dataset.states[rows],
                 jax.random.fold_in(noise_key, i),
                 nll_form,
+                mid_starts,
             )
             updates, opt_state = optimizer.update(grads, opt_state, params)
             totals = {name: totals[name] + metrics[name] for name in totals}

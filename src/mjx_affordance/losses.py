@@ -204,6 +204,7 @@ def gaussian_nll(
     *,
     min_variance: float | jax.Array = DEFAULT_MIN_VARIANCE,
     form: str = "original",
+    weight: jax.Array | None = None,
 ) -> tuple[jax.Array, Metrics]:
     """The hexapod predictor's Gaussian negative log-likelihood (paper, Experiments: hexapod).
 
@@ -221,6 +222,8 @@ def gaussian_nll(
       target: [...] observed values, same shape.
       min_variance: the variance floor (the original's 0.001).
       form: "original" or "standard".
+      weight: None, or weights broadcastable to ``mean`` (e.g. 0 for the time points an unroll
+        does not cover): every mean above becomes the weighted mean sum(w x) / sum(w).
 
     Returns:
       ([] loss, metrics with "nll", "mse" = mean((y - mu)**2) and "mean_variance").
@@ -231,11 +234,16 @@ def gaussian_nll(
     _check_choice("form", form, NLL_FORMS)
     variance = variance_from_raw(raw_sigma, min_variance)
     sq_error = (target - mean) ** 2
-    if form == "original":
-        nll = jnp.mean(sq_error / variance) + 0.5 * jnp.mean(jnp.log(variance))
+    if weight is None:
+        average = jnp.mean
     else:
-        nll = 0.5 * jnp.mean(sq_error / variance + jnp.log(variance))
-    metrics = {"nll": nll, "mse": jnp.mean(sq_error), "mean_variance": jnp.mean(variance)}
+        weight = jnp.broadcast_to(weight, mean.shape)
+        average = lambda x: jnp.sum(weight * x) / jnp.sum(weight)
+    if form == "original":
+        nll = average(sq_error / variance) + 0.5 * average(jnp.log(variance))
+    else:
+        nll = 0.5 * average(sq_error / variance + jnp.log(variance))
+    metrics = {"nll": nll, "mse": average(sq_error), "mean_variance": average(variance)}
     return nll, metrics
 
 
