@@ -15,7 +15,13 @@ medians over the targets:
   predicted grid of the time points left (no constant omega reaches them);
 - ``edge``: the fraction of omegas on the grid's edge (|omega| >= 0.99).
 
-Writes the rows as JSON. On a CPU with the C MuJoCo backend, 20 targets take about a minute.
+Then the physics' own sensitivity: the grid's policies from rest with every omega moved by
+``delta`` (1e-4 to 3e-2, random directions, seed 0), against the unmoved ones: the median
+distance between their displacements after each time point. It bounds what any plan from rest can
+know of the outcome it asks for.
+
+Writes the rows and the sensitivities as JSON. On a CPU with the C MuJoCo backend, 20 targets
+take about a minute.
 
 Example:
   python benchmarks/walk_diagnosis.py runs/hexapod walk_diagnosis.json --targets 20
@@ -100,11 +106,35 @@ def main(run_dir: str, out: str, n: int = 20) -> list[dict]:
         rows.append(row)
         print((t + 1, *(round(row[c], 3) for c in COLUMNS)), flush=True)
     final = distance(np.asarray(hexapod_training.displacement(states, start)), targets)
-    result = {"targets": n, "rows": rows, "final_median": median(final)}
-    print("final median distance", round(result["final_median"], 3))
+    print("final median distance", round(median(final), 3))
+    sensitivity = omega_sensitivity(config, sim, model.grid, params["proposer"])
+    print("omega moved by, median displacement change after time points 1 to", config.horizon)
+    for delta, changes in sensitivity.items():
+        print(delta, [round(c, 3) for c in changes])
+    result = {"targets": n, "rows": rows, "final_median": median(final), "sensitivity": sensitivity}
     with open(out, "w") as f:
         json.dump(result, f, indent=2)
     return rows
+
+
+def omega_sensitivity(config, sim, omegas, proposer_params, deltas=(1e-4, 1e-3, 1e-2, 3e-2)):
+    """{delta: [median displacement change after time point t, t = 1..horizon]} of the grid's
+    policies from rest when every omega moves by ``delta`` in a random direction."""
+    g = omegas.shape[0]
+    rng = np.random.default_rng(0)
+    outcomes = lambda w, steps: np.asarray(
+        sim.continued_outcomes(proposer_params, sim.start_batch(g), w, steps)
+    )
+    base = [outcomes(omegas, steps) for steps in range(1, config.horizon + 1)]
+    result = {}
+    for delta in deltas:
+        direction = rng.normal(size=omegas.shape)
+        moved = omegas + delta * direction / np.linalg.norm(direction, axis=1, keepdims=True)
+        result[str(delta)] = [
+            float(np.median(np.linalg.norm(outcomes(moved, steps) - base[steps - 1], axis=1)))
+            for steps in range(1, config.horizon + 1)
+        ]
+    return result
 
 
 if __name__ == "__main__":
