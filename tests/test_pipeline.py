@@ -1,12 +1,13 @@
 """Reacher Algorithm 1 end to end (tiny), checkpoints, resume, config validation, evaluation."""
 
+import dataclasses
 import json
 
 import jax
 import numpy as np
 import pytest
 
-from mjx_affordance import configs, data, evaluation, metrics, pipeline, training
+from mjx_affordance import checkpoint, configs, data, evaluation, metrics, pipeline, training
 from mjx_affordance.envs import reacher
 
 
@@ -94,6 +95,24 @@ def test_existing_run_dir_is_protected(full_run):
     with pytest.raises(ValueError, match="different configuration"):
         pipeline.train_reacher(tiny_config(seed=5), out, resume=True, show_progress=False)
     assert (out / "history.json").read_text() == before
+
+
+def test_resume_accepts_a_config_saved_before_a_field_was_added(tmp_path):
+    config = configs.hexapod_config("tiny")
+    defaults = {f.name: f.default for f in dataclasses.fields(config)}
+    saved = json.loads(config.to_json())
+    del saved["omega_switch_prob"]  # a run started before the field existed
+    (tmp_path / "config.json").write_text(json.dumps(saved))
+    checkpoint.prepare_run_dir(
+        tmp_path, config.to_json(), resume=True, overwrite=False, defaults=defaults
+    )  # the field at its default: the same run
+    assert json.loads((tmp_path / "config.json").read_text()) == json.loads(config.to_json())
+    (tmp_path / "config.json").write_text(json.dumps(saved))
+    changed = dataclasses.replace(config, omega_switch_prob=0.5)
+    with pytest.raises(ValueError, match="different configuration"):
+        checkpoint.prepare_run_dir(
+            tmp_path, changed.to_json(), resume=True, overwrite=False, defaults=defaults
+        )
 
 
 def test_evaluate_writes_metrics_and_figures(full_run):

@@ -23,8 +23,18 @@ CONFIG_NAME = "config.json"
 HISTORY_NAME = "history.json"
 
 
-def prepare_run_dir(out: pathlib.Path, config_json: str, *, resume: bool, overwrite: bool) -> None:
+def prepare_run_dir(
+    out: pathlib.Path,
+    config_json: str,
+    *,
+    resume: bool,
+    overwrite: bool,
+    defaults: dict | None = None,
+) -> None:
     """Creates ``out`` or checks that it holds the same run.
+
+    ``defaults`` ({field: default value}): a field that the saved config lacks (one added to the
+    configuration after the run was started) counts as its default, the behaviour before it.
 
     Raises:
       FileExistsError: ``out`` holds a run and neither ``resume`` nor ``overwrite`` is set.
@@ -40,7 +50,8 @@ def prepare_run_dir(out: pathlib.Path, config_json: str, *, resume: bool, overwr
                 f"{out} already holds a run; pass --resume to continue it or --overwrite to "
                 "replace it"
             )
-        elif json.loads(config_path.read_text()) != json.loads(config_json):
+        elif not _same_config(json.loads(config_path.read_text()), json.loads(config_json),
+                              defaults or {}):  # fmt: skip
             raise ValueError(
                 f"{out} holds a run with a different configuration ({config_path}); "
                 "resume with the same settings, or use --overwrite"
@@ -49,6 +60,12 @@ def prepare_run_dir(out: pathlib.Path, config_json: str, *, resume: bool, overwr
         raise FileExistsError(f"{out} is not empty and holds no run; choose another --out")
     out.mkdir(parents=True, exist_ok=True)
     write_atomic(out / CONFIG_NAME, config_json)
+
+
+def _same_config(saved: dict, config: dict, defaults: dict) -> bool:
+    missing = {name: json.loads(json.dumps(defaults[name]))
+               for name in config.keys() - saved.keys() if name in defaults}  # fmt: skip
+    return {**missing, **saved} == config
 
 
 def write_atomic(path: pathlib.Path, text: str) -> None:

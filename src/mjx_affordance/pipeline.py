@@ -134,7 +134,10 @@ def run(
             f"{out} is an exported run (parameters only: no dataset, fresh optimizer states); it "
             "loads and evaluates but cannot be trained further: choose another --out"
         )
-    checkpoint.prepare_run_dir(out, config.to_json(), resume=resume, overwrite=overwrite)
+    defaults = {field.name: field.default for field in dataclasses.fields(config)}
+    checkpoint.prepare_run_dir(
+        out, config.to_json(), resume=resume, overwrite=overwrite, defaults=defaults
+    )
     state = experiment.initial_state()
     mngr = checkpoint.manager(out, config.checkpoint_keep)
     history = checkpoint.read_history(out)
