@@ -35,7 +35,6 @@ from mjx_affordance import platform
 platform.configure()
 
 import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from mjx_affordance import control, grid, hexapod_sim, hexapod_training, pipeline  # noqa: E402
@@ -53,7 +52,7 @@ def main(run_dir: str, out: str, n: int = 20) -> list[dict]:
     key = jax.random.fold_in(jax.random.key(123), n)
     targets = control.random_grid_targets(key, outcome, n, config)
     plan = jax.jit(jax.vmap(control.make_planner(config, model), in_axes=(None, 0, 0, 0, None)))
-    side, symmetric, g = model.side, model.symmetric, model.grid.shape[0]
+    side, symmetric = model.side, model.symmetric
     interpolate = jax.jit(
         jax.vmap(lambda o, w: grid.bilinear_outcome(o, w, side, symmetric=symmetric))
     )
@@ -72,11 +71,6 @@ def main(run_dir: str, out: str, n: int = 20) -> list[dict]:
         omegas = control._invert_grids(grids, targets, side, symmetric)
         return np.linalg.norm(np.asarray(interpolate(grids, omegas) - targets), axis=-1)
 
-    def true_grids(data, steps):
-        forks = sim.fork(data, g)
-        omegas = jnp.tile(model.grid, (n, 1))
-        return sim.continued_outcomes(params["proposer"], forks, omegas, steps).reshape(n, g, 2)
-
     data = sim.start_batch(n)
     start = sim.sensors(data)
     states, rows = start, []
@@ -87,7 +81,8 @@ def main(run_dir: str, out: str, n: int = 20) -> list[dict]:
         left = config.horizon - t
         omega, action, predicted = plan(params, states, start, targets, left)
         predicted_1 = one_step_grids(states, start)
-        true_left, true_1 = true_grids(data, left), true_grids(data, 1)
+        true_left = control.true_grids(model, params, sim, data, left)
+        true_1 = true_left if left == 1 else control.true_grids(model, params, sim, data, 1)
         position = np.asarray(hexapod_training.displacement(states, start))
         data, states = sim.step(data, action)
         reached = hexapod_training.displacement(states, start)
@@ -120,20 +115,23 @@ def main(run_dir: str, out: str, n: int = 20) -> list[dict]:
 def omega_sensitivity(config, sim, omegas, proposer_params, deltas=(1e-4, 1e-3, 1e-2, 3e-2)):
     """{delta: [median displacement change after time point t, t = 1..horizon]} of the grid's
     policies from rest when every omega moves by ``delta`` in a random direction."""
-    g = omegas.shape[0]
     rng = np.random.default_rng(0)
-    outcomes = lambda w, steps: np.asarray(
-        sim.continued_outcomes(proposer_params, sim.start_batch(g), w, steps)
-    )
-    base = [outcomes(omegas, steps) for steps in range(1, config.horizon + 1)]
+
+    def displacements(w):  # [T, G, 2] after each time point, closed loop from rest
+        data = sim.start_batch(w.shape[0])
+        states, path = sim.sensors(data), []
+        for _ in range(config.horizon):
+            data, states = sim.step(data, sim.policy_actions(proposer_params, states, w))
+            path.append(np.asarray(sim.body_xy(data) - sim.start_xy))
+        return np.stack(path)
+
+    base = displacements(omegas)
     result = {}
     for delta in deltas:
         direction = rng.normal(size=omegas.shape)
         moved = omegas + delta * direction / np.linalg.norm(direction, axis=1, keepdims=True)
-        result[str(delta)] = [
-            float(np.median(np.linalg.norm(outcomes(moved, steps) - base[steps - 1], axis=1)))
-            for steps in range(1, config.horizon + 1)
-        ]
+        change = np.linalg.norm(displacements(moved) - base, axis=-1)
+        result[str(delta)] = [float(c) for c in np.median(change, axis=1)]
     return result
 
 

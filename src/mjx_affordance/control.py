@@ -92,13 +92,20 @@ def _invert_grids(outcomes: jax.Array, targets: jax.Array, side: int, symmetric:
     return jax.vmap(invert)(outcomes, targets)
 
 
-def _true_plan(model, params, sim, data, targets, steps_left: int) -> jax.Array:
-    """Omegas [W, 2] by the inverse map of each world's TRUE grid: G forks per world."""
-    n, g = targets.shape[0], model.grid.shape[0]
+def true_grids(model, params, sim, data, steps: int) -> jax.Array:
+    """Each world's TRUE grid [W, G, 2]: every grid policy continued from a copy of the world
+    (G forks per world) for ``steps`` time points, displacements from the rest state."""
+    n, g = jax.tree.leaves(data)[0].shape[0], model.grid.shape[0]
     forks = sim.fork(data, g)
     omegas = jnp.tile(model.grid, (n, 1))
-    outcomes = sim.continued_outcomes(params["proposer"], forks, omegas, steps_left)
-    return _invert_grids(outcomes.reshape(n, g, 2), targets, model.side, model.symmetric)
+    outcomes = sim.continued_outcomes(params["proposer"], forks, omegas, steps)
+    return outcomes.reshape(n, g, 2)
+
+
+def _true_plan(model, params, sim, data, targets, steps_left: int) -> jax.Array:
+    """Omegas [W, 2] by the inverse map of each world's TRUE grid: G forks per world."""
+    outcomes = true_grids(model, params, sim, data, steps_left)
+    return _invert_grids(outcomes, targets, model.side, model.symmetric)
 
 
 def random_grid_targets(
