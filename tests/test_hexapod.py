@@ -256,6 +256,13 @@ def test_sensors_hand_computed(model):
     np.testing.assert_allclose(s[6:], 10.0 * np.linspace(-0.5, 0.5, 18), rtol=1e-6)
     start = mjx.make_data(model)
     np.testing.assert_allclose(hexapod.displacement(data, start), [1.0, 2.0], atol=1e-6)
+    # With the body's velocities: the 24, then 0.2 * (linear xyz, angular xyz) of the free joint.
+    data = data.replace(qvel=jnp.arange(model.nv, dtype=jnp.float32))
+    v = hexapod.sensors(data, velocity=True)
+    assert v.shape == (hexapod.state_size(True),) == (30,)
+    np.testing.assert_allclose(v[:24], s, rtol=1e-6)
+    np.testing.assert_allclose(v[24:], 0.2 * np.arange(6), rtol=1e-6)
+    np.testing.assert_allclose(hexapod.sensors_from_qpos(data.qpos, data.qvel), v, rtol=1e-6)
 
 
 def test_bad_shapes_raise(model, settled):

@@ -3,6 +3,7 @@
 import json
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -151,6 +152,27 @@ def test_walk_replan_modes_and_the_true_planner(full_run):
         walk_to(planner="oracle")
 
 
+def test_velocity_sensors_run_end_to_end(tmp_path):
+    # The 30-number state (the body's velocities after the 24 sensors): recorded, learned, walked.
+    config = tiny_config(sensor_velocity=True, max_cycles=1, proposer_steps=50)
+    state = pipeline.train(config, tmp_path, show_progress=False)
+    dataset = state["dataset"]
+    assert dataset.starts.shape[-1] == dataset.states.shape[-1] == config.state_size == 30
+    recorded = np.asarray(dataset.states[: int(dataset.size)])
+    assert np.all(np.isfinite(recorded)) and np.abs(recorded[..., 24:]).max() > 0.01
+    assert np.abs(recorded[:, 0, 24:] - recorded[:, -1, 24:]).max() > 0.01  # it changes
+    config, experiment, state = pipeline.load_run(tmp_path)
+    model, params = experiment.model, state["params"]
+    assert model.sensor_velocity
+    sim = hexapod_sim.make_simulator(config, model.nets.proposer.apply, model.grid)
+    data, states = sim.step(sim.start_batch(2), jnp.full((2, 36), 0.2))
+    rows = np.asarray(data)
+    nq = sim.mj_model.nq
+    np.testing.assert_allclose(states[:, 24:], 0.2 * rows[:, 1 + nq : 1 + nq + 6], rtol=1e-5)
+    walk = control.walk_to_targets(config, model, params, sim, np.array([[0.4, -0.3]], np.float32))
+    assert walk["path"].shape == (1, config.horizon + 1, 2) and np.isfinite(walk["error"]).all()
+
+
 @pytest.mark.parametrize(
     "field, value, message",
     [
@@ -162,6 +184,7 @@ def test_walk_replan_modes_and_the_true_planner(full_run):
         ("nll_form", "gauss", "nll_form must be one of"),
         ("test_size", 0, "test_size must be an integer >= 1"),
         ("walk_replan", "jump", "walk_replan must be one of"),
+        ("sensor_velocity", 1, "sensor_velocity must be a bool"),
     ],
 )
 def test_bad_hexapod_config_values_fail_with_the_field_name(field, value, message):

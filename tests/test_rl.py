@@ -103,6 +103,19 @@ def test_hexapod_envs_are_valid_brax_envs(hexapod_setup):
         assert task.physics.backend == "mujoco"
 
 
+def test_hexapod_env_with_velocity_states(hexapod_setup):
+    # A proposer whose states hold the body's velocities reads 30 numbers; both arms observe them.
+    config, _, task, _ = hexapod_setup
+    proposer = rl.untrained_proposer("hexapod", "tiny", sensor_velocity=True)
+    for space in rl_envs.ACTION_SPACES:
+        env = rl_envs.HexapodGoalEnv(space, task.physics, proposer=proposer)
+        assert env.observation_size == 6 + 30 + 1
+        state = jax.jit(env.step)(jax.jit(env.reset)(jax.random.PRNGKey(0)),
+                                  jnp.full((env.action_size,), 0.5))  # fmt: skip
+        assert state.obs.shape == (env.observation_size,) and np.isfinite(state.obs).all()
+        assert np.abs(np.asarray(state.obs)[6 + 24 : 6 + 30]).max() > 0  # the body moves
+
+
 def test_fresh_reset_wrapper_starts_new_tasks(hexapod_setup):
     _, _, _, envs = hexapod_setup
     env = rl_envs.wrap_for_training(envs["raw"], episode_length=2)

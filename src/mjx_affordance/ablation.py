@@ -280,7 +280,9 @@ class _Hexapod:
         self.start = hexapod.relative_sensors(rest, rest)
         needs_physics = any(mode != "learned" for mode in ablation.modes)
         self.physics = (
-            rollouts.make_hexapod_physics(self.options, _mjx_start(self.sim))
+            rollouts.make_hexapod_physics(
+                self.options, _mjx_start(self.sim), velocity=self.config.sensor_velocity
+            )
             if needs_physics
             else None
         )

@@ -9,6 +9,8 @@ import json
 import typing
 from typing import Literal
 
+from mjx_affordance.envs import hexapod_constants as HC
+
 SpreadObjective = Literal["min", "softmin", "nn"]
 
 
@@ -184,9 +186,9 @@ WalkReplan = Literal["continue", "restart"]
 class HexapodConfig:
     """Algorithm 1 on the hexapod (paper: "Closed loop control"; original-code.md section 3).
 
-    States are the 24 sensors with the body's xy taken relative to the start of the playout (or of
-    the plan): the networks are translation invariant in the plane, so the controller can re-plan
-    from wherever the robot has walked to.
+    States are the 24 sensors (30 with ``sensor_velocity``) with the body's xy taken relative to
+    the start of the playout (or of the plan): the networks are translation invariant in the
+    plane, so the controller can re-plan from wherever the robot has walked to.
     """
 
     robot: Literal["hexapod"] = "hexapod"
@@ -223,6 +225,10 @@ class HexapodConfig:
     residual_scale: float = 0.2
     input_noise_std: float = 0.02  # predictor input noise in training
     action_scale: float = 0.3  # proposer bound: 0.3 tanh
+    # The state: the original's 24 sensors, or (True) those and the body's 6 velocities
+    # (hexapod.sensors). At the end of a time point a walking body still moves at about 2.5
+    # units/s, which the 24 do not show (results/hexapod-paper-cpu/README.md).
+    sensor_velocity: bool = False
     # Predictor: Gaussian NLL over multi-step unrolls from the playout start (the rest state).
     nll_form: NllForm = "standard"
     # The probability that an unroll starts mid-playout, from the recorded state after a random
@@ -278,6 +284,8 @@ class HexapodConfig:
                      "regulariser_on_spacing"):  # fmt: skip
             if not _number(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if not isinstance(self.sensor_velocity, bool):
+            raise ValueError(f"sensor_velocity must be a bool, got {self.sensor_velocity!r}")
         for name in ("omega_switch_prob", "predictor_mid_starts"):
             if not 0 <= _number(self, name) <= 1:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
@@ -310,6 +318,11 @@ class HexapodConfig:
     def capacity(self) -> int:
         """Total playouts the experience dataset will hold."""
         return self.random_playouts + self.max_cycles * self.proposer_playouts_per_cycle
+
+    @property
+    def state_size(self) -> int:
+        """Numbers per state (hexapod.state_size)."""
+        return HC.SENSOR_SIZE + (HC.VELOCITY_SIZE if self.sensor_velocity else 0)
 
     def to_json(self) -> str:
         return json.dumps(dataclasses.asdict(self), indent=2, sort_keys=True)

@@ -102,12 +102,15 @@ class HexapodDataset:
         return self.actions.shape[0]
 
 
-def empty_hexapod_dataset(capacity: int, playout_length: int) -> HexapodDataset:
-    """An empty dataset with room for ``capacity`` playouts of ``playout_length`` time points."""
+def empty_hexapod_dataset(
+    capacity: int, playout_length: int, state_size: int = HC.SENSOR_SIZE
+) -> HexapodDataset:
+    """An empty dataset with room for ``capacity`` playouts of ``playout_length`` time points of
+    ``state_size`` numbers (HexapodConfig.state_size)."""
     return HexapodDataset(
-        starts=jnp.zeros((capacity, HC.SENSOR_SIZE), jnp.float32),
+        starts=jnp.zeros((capacity, state_size), jnp.float32),
         actions=jnp.zeros((capacity, playout_length, HC.ACTION_SIZE), jnp.float32),
-        states=jnp.zeros((capacity, playout_length, HC.SENSOR_SIZE), jnp.float32),
+        states=jnp.zeros((capacity, playout_length, state_size), jnp.float32),
         size=jnp.zeros((), jnp.int32),
     )
 

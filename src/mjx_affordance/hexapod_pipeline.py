@@ -88,7 +88,9 @@ class HexapodExperiment:
             "params": params,
             "predictor_opt": predictor_opt.init(params["predictor"]),
             "proposer_opt": proposer_opt.init(params["proposer"]),
-            "dataset": data.empty_hexapod_dataset(config.capacity, config.playout_length),
+            "dataset": data.empty_hexapod_dataset(
+                config.capacity, config.playout_length, config.state_size
+            ),
             "regulariser_on": jnp.zeros((), bool),
         }
         return sharding.replicate(state, self.mesh)

@@ -28,7 +28,7 @@ split, which GSPMD partitions correctly if not optimally.)
 
 Shapes: B = ``batch`` worlds, L = ``config.playout_length`` time points, G grid points, T time
 points of a grid policy, W worlds of :meth:`HexapodSimulator.step`; actions [.., 36], states
-[.., 24].
+[.., 24] (written so below; [.., 30] with ``config.sensor_velocity``).
 """
 
 import os
@@ -101,10 +101,11 @@ def _record_qpos(data: mjx.Data) -> jax.Array:
     return data.qpos
 
 
-def _time_point(model: mjx.Model, data: mjx.Data, action: jax.Array):
-    """ONE world, one time point: the new data, its absolute sensors [24] and qpos [200, nq]."""
+def _time_point(model: mjx.Model, data: mjx.Data, action: jax.Array, velocity: bool):
+    """ONE world, one time point: the new data, its absolute sensors [24] (``velocity``: [30])
+    and qpos [200, nq]."""
     data, qpos = hexapod.simulate_action(model, data, action, record=_record_qpos)
-    return data, hexapod.sensors(data), qpos
+    return data, hexapod.sensors(data, velocity), qpos
 
 
 def _policy(proposer_apply, params, state, start_state, omega, noise):
@@ -203,8 +204,8 @@ class HexapodSimulator:
         return self.grid.shape[0]
 
     def sensors(self, data_batch: mjx.Data) -> jax.Array:
-        """Absolute sensors [W, 24] of W worlds' data."""
-        return jax.vmap(hexapod.sensors)(data_batch)
+        """Absolute sensors [W, S] of W worlds' data (S = config.state_size)."""
+        return jax.vmap(lambda d: hexapod.sensors(d, self.config.sensor_velocity))(data_batch)
 
     def body_xy(self, data_batch: mjx.Data) -> jax.Array:
         """The body's in-plane positions [W, 2] of W worlds' data (physical units)."""
@@ -234,7 +235,8 @@ class HexapodSimulator:
         """One time point of W worlds: (data, absolute sensors [W, 24], qpos [W, 200, nq])."""
         model = self.model
         data_batch, actions = self._place((data_batch, actions))
-        run = _grouped_vmap(lambda d, a: _time_point(model, d, a), self.world_group)
+        velocity = self.config.sensor_velocity
+        run = _grouped_vmap(lambda d, a: _time_point(model, d, a, velocity), self.world_group)
         program = self._program(f"physics_W{actions.shape[0]}", run, data_batch, actions)
         return program(data_batch, actions)
 
@@ -254,7 +256,7 @@ class HexapodSimulator:
         return hexapod.relative_sensors(states, self.start_state)
 
     def _starts(self, n: int) -> jax.Array:
-        return jnp.broadcast_to(self._relative(self.start_state), (n, C.SENSOR_SIZE))
+        return jnp.broadcast_to(self._relative(self.start_state), (n, self.config.state_size))
 
     def start_batch(self, n: int) -> mjx.Data:
         """``n`` copies of the rest state (leaves [n, ...]) for :meth:`step`."""
@@ -353,7 +355,7 @@ class HexapodSimulator:
         """Closed-loop playouts of W worlds from rest, omegas [W, 2] (held) or [W, T, 2] (per
         time point): actions [W, T, 36], relative states [W, T, 24] and qpos [W, T * 200, nq]."""
         data_batch = self.start_batch(omegas.shape[0])
-        states_t = jnp.broadcast_to(self.start_state, (omegas.shape[0], C.SENSOR_SIZE))
+        states_t = jnp.broadcast_to(self.start_state, (omegas.shape[0], self.config.state_size))
         actions, states, qpos = [], [], []
         for t in range(noises.shape[1]):
             omegas_t = omegas[:, t] if omegas.ndim == 3 else omegas
@@ -475,6 +477,7 @@ class MujocoHexapodSimulator(HexapodSimulator):
         self._dt = self.mj_model.opt.timestep
         nq = self.mj_model.nq
         self._qpos = slice(1, 1 + nq)
+        self._qvel = slice(1 + nq, 1 + nq + self.mj_model.nv)
         self._cos, self._sin = hexapod.clock_basis(C.N_SUBSTEPS, self._dt)
         start = time.perf_counter()
         data = mujoco.MjData(self.mj_model)  # qpos0: body at SPAWN_HEIGHT, upright, joints at 0
@@ -486,8 +489,12 @@ class MujocoHexapodSimulator(HexapodSimulator):
         self.compile_seconds["settle"] = time.perf_counter() - start
 
     def sensors(self, data_batch) -> jax.Array:
-        qpos = jnp.asarray(np.asarray(data_batch)[:, self._qpos], jnp.float32)
-        return jax.vmap(hexapod.sensors_from_qpos)(qpos)
+        rows = np.asarray(data_batch)
+        qpos = jnp.asarray(rows[:, self._qpos], jnp.float32)
+        if not self.config.sensor_velocity:
+            return jax.vmap(hexapod.sensors_from_qpos)(qpos)
+        qvel = jnp.asarray(rows[:, self._qvel], jnp.float32)
+        return jax.vmap(hexapod.sensors_from_qpos)(qpos, qvel)
 
     def body_xy(self, data_batch) -> jax.Array:
         return jnp.asarray(np.asarray(data_batch)[:, self._qpos][:, :2], jnp.float32)

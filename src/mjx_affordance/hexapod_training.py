@@ -34,6 +34,7 @@ class HexapodModel(NamedTuple):
     grid: jax.Array  # [G, 2] control points omega
     side: int
     symmetric: bool = True  # the grid's value convention (grid.make_control_grid)
+    sensor_velocity: bool = False  # states hold the body's velocities (HexapodConfig)
 
 
 def make_hexapod_model(config: configs.HexapodConfig) -> HexapodModel:
@@ -44,9 +45,12 @@ def make_hexapod_model(config: configs.HexapodConfig) -> HexapodModel:
         residual_scale=config.residual_scale,
         input_noise_std=config.input_noise_std,
         action_scale=config.action_scale,
+        state_size=config.state_size,
     )
     control = grid.make_control_grid(config.grid_side, 2, symmetric=config.symmetric_grid)
-    return HexapodModel(nets, control, config.grid_side, config.symmetric_grid)
+    return HexapodModel(
+        nets, control, config.grid_side, config.symmetric_grid, config.sensor_velocity
+    )
 
 
 def init_params(model: HexapodModel, key: jax.Array) -> dict:

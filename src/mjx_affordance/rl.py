@@ -233,15 +233,18 @@ def _proposer(robot: str, algorithm_config, experiment_model, params) -> rl_envs
     return rl_envs.Proposer(experiment_model, params, horizon)
 
 
-def untrained_proposer(robot: str, preset: str = "tiny", seed: int = 0) -> rl_envs.Proposer:
-    """A random, untrained proposer (and predictor) of an Algorithm-1 preset: for smoke tests."""
+def untrained_proposer(
+    robot: str, preset: str = "tiny", seed: int = 0, **overrides
+) -> rl_envs.Proposer:
+    """A random, untrained proposer (and predictor) of an Algorithm-1 preset with config field
+    overrides: for smoke tests."""
     from mjx_affordance import hexapod_training, training
 
     if robot == "reacher":
-        config = configs.reacher_config(preset)
+        config = configs.reacher_config(preset, **overrides)
         model, init = training.make_reacher_model(config), training.init_params
     else:
-        config = configs.hexapod_config(preset)
+        config = configs.hexapod_config(preset, **overrides)
         model, init = hexapod_training.make_hexapod_model(config), hexapod_training.init_params
     # Not the networks' own initialisers: on a CPU their init compiles for 10-20 s.
     shapes = jax.eval_shape(lambda key: init(model, key), jax.random.key(seed))

@@ -22,10 +22,11 @@ batches it. One env step is one high-level step of the same physics in both acti
   last time point.
 
 Observations (both action spaces alike): the goal, where the agent is (tip, or body displacement
-and the 24 sensors relative to the start), the goal minus that, the fraction of the episode left;
-the reacher adds its depth image (``observe_image``). ``observe_grid`` adds the predictor's outcome
-grid of the proposer (the paper's "awareness of its capabilities"): the reacher's predicted grid
-tips of the episode's scene, the hexapod's imagined grid displacements from its current state.
+and the 24 sensors relative to the start; 30 if the proposer's states hold velocities), the goal
+minus that, the fraction of the episode left; the reacher adds its depth image
+(``observe_image``). ``observe_grid`` adds the predictor's outcome grid of the proposer (the
+paper's "awareness of its capabilities"): the reacher's predicted grid tips of the episode's
+scene, the hexapod's imagined grid displacements from its current state.
 
 Per-env metrics (brax sums them over an episode): ``success`` and ``final_distance`` are set at the
 episode's last step only, so their episode sums are the final success and distance.
@@ -279,7 +280,8 @@ class HexapodTask:
 
     Attributes:
       physics: the world's physics state (``rl_physics.HexapodPhysics``).
-      origin: [24] the sensors at the episode's start (absolute).
+      origin: [24] the sensors at the episode's start (absolute; [30] with the proposer's
+        sensor_velocity).
       goal: [2] the goal displacement from the start (physical units).
       distance: [] the body's distance to the goal now.
       t: [] int32 time points done.
@@ -329,8 +331,15 @@ class HexapodGoalEnv(brax_base.Env):
         self.goal_source, self.goal_radius = goal_source, goal_radius
         self.grid_outcomes = grid_outcomes
         self.raw_action_scale, self.observe_grid = raw_action_scale, observe_grid
-        self._origin = hexapod.sensors_from_qpos(physics.qpos(physics.start))
+        # The proposer's state: the 24 sensors, or 30 with the body's velocities.
+        self._velocity = proposer is not None and proposer.model.sensor_velocity
+        self._origin = self._sensors(physics.start)
         self._start_xy = physics.qpos(physics.start)[:2]
+
+    def _sensors(self, world) -> jax.Array:
+        """[24] or [30] absolute sensors of a world's physics state."""
+        qvel = self.physics.qvel(world) if self._velocity else None
+        return hexapod.sensors_from_qpos(self.physics.qpos(world), qvel)
 
     def _goal(self, key: jax.Array) -> jax.Array:
         if self.goal_source == "disc":
@@ -353,9 +362,8 @@ class HexapodGoalEnv(brax_base.Env):
         return _start_state(task, self._obs(task))
 
     def _relative(self, task: HexapodTask) -> jax.Array:
-        """[24] the sensors with xy relative to the start, as the networks see them."""
-        state = hexapod.sensors_from_qpos(self.physics.qpos(task.physics))
-        return hexapod.relative_sensors(state, task.origin)
+        """[24] (or [30]) the sensors with xy relative to the start, as the networks see them."""
+        return hexapod.relative_sensors(self._sensors(task.physics), task.origin)
 
     def _predicted_grid(self, task: HexapodTask, relative: jax.Array) -> jax.Array:
         """[G * 2] imagined final displacements from the start, continuing from now."""
@@ -398,7 +406,7 @@ class HexapodGoalEnv(brax_base.Env):
 
     @property
     def observation_size(self) -> int:
-        size = 6 + HC.SENSOR_SIZE + 1
+        size = 6 + self._origin.shape[0] + 1
         return size + (2 * self.proposer.model.grid.shape[0] if self.observe_grid else 0)
 
     @property

@@ -98,7 +98,7 @@ class HexapodPhysics:
     """One time point of the hexapod's clock gait (``N_SUBSTEPS`` = 200 steps).
 
     A world's physics state is an ``mjx.Data`` ("mjx") or a float32 row (time, qpos, qvel)
-    ("mujoco"); :meth:`qpos` reads either.
+    ("mujoco"); :meth:`qpos` and :meth:`qvel` read either.
 
     Attributes:
       backend: "mjx" or "mujoco" (resolved from "auto").
@@ -130,6 +130,13 @@ class HexapodPhysics:
         if self.backend == "mjx":
             return state.qpos
         return state[1 : 1 + self._mj_model.nq]
+
+    def qvel(self, state) -> jax.Array:
+        """The world's qvel [nv] (free joint linear and angular, then the 18 hinges)."""
+        if self.backend == "mjx":
+            return state.qvel
+        nq, nv = self._mj_model.nq, self._mj_model.nv
+        return state[1 + nq : 1 + nq + nv]
 
     def step(self, state, action: jax.Array):
         """The state after one time point of the clock coefficients ``action`` [36]."""

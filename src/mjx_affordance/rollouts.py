@@ -162,7 +162,7 @@ class HexapodPhysics(NamedTuple):
     accurate: mjx.Model
     differentiable: mjx.Model
     start_data: mjx.Data  # ONE world, absolute
-    start_state: jax.Array  # [24] its sensors, absolute
+    start_state: jax.Array  # [24] its sensors, absolute ([30] with velocity)
     n_substeps: int  # steps per time point
     dt: float  # the models' timestep, s (static: the clock's phases are constants)
     world_group: int | None  # on the CPU, worlds stepped at once (hexapod_sim's LAPACK note)
@@ -189,11 +189,13 @@ def make_hexapod_physics(
     start_data: mjx.Data,
     mj_model: mujoco.MjModel | None = None,
     n_substeps: int = HC.N_SUBSTEPS,
+    velocity: bool = False,
 ) -> HexapodPhysics:
     """The walker's models for ``options`` from ``start_data`` (e.g. the simulator's settled one).
 
     ``n_substeps`` below ``ACTION_DURATION / timestep`` runs the first part of every time point
-    (the clock keeps the model's timestep): for cheap gradient tests only.
+    (the clock keeps the model's timestep): for cheap gradient tests only. ``velocity``: the
+    sensors hold the body's velocities (HexapodConfig.sensor_velocity).
     """
     options.validate()
     mj_model = hexapod.load_mj_model() if mj_model is None else mj_model
@@ -206,7 +208,7 @@ def make_hexapod_physics(
         accurate=model,
         differentiable=differentiable_copy(model, options),
         start_data=start_data,
-        start_state=hexapod.sensors(start_data),
+        start_state=hexapod.sensors(start_data, velocity),
         n_substeps=n_substeps,
         dt=float(mj_model.opt.timestep),
         world_group=group,
@@ -395,13 +397,15 @@ def _true_walk(model, params, start, omega, horizon: int, physics: HexapodPhysic
         physics_cut, full_cut = _cuts(t, horizon, options)
         offset = jnp.where(physics_cut, state[:2], offset)  # the displacement so far
         data = _gate(data, physics_cut)
-        sensors = hexapod.sensors(data).astype(start.dtype)  # no gradient at a cut
+        sensors = hexapod.sensors(data, model.sensor_velocity).astype(
+            start.dtype
+        )  # no gradient at a cut
         anchor = jnp.where(physics_cut, jax.lax.stop_gradient(sensors[:2]), anchor)
         state = jnp.where(physics_cut, jnp.concatenate([offset, sensors[2:]]), state)
         offset, state = _gate((offset, state), full_cut)
         action = model.nets.proposer.apply(params["proposer"], state, omega)
         data = step(data, action)
-        sensors = hexapod.sensors(data).astype(start.dtype)
+        sensors = hexapod.sensors(data, model.sensor_velocity).astype(start.dtype)
         state = jnp.concatenate([offset + sensors[:2] - anchor, sensors[2:]])
         return (data, state, offset, anchor), (action, state)
 
@@ -419,7 +423,9 @@ def _hybrid_walk(model, params, start, omega, horizon: int, physics: HexapodPhys
         data, state, raw_sigma = carry
         action = model.nets.proposer.apply(params["proposer"], state, omega)
         data = step(stop(data), stop(action))
-        true = hexapod.relative_sensors(hexapod.sensors(data).astype(start.dtype), start_state)
+        true = hexapod.relative_sensors(
+            hexapod.sensors(data, model.sensor_velocity).astype(start.dtype), start_state
+        )
         predicted, raw_sigma = model.nets.predictor.apply(
             params["predictor"], state, raw_sigma, action
         )

@@ -6,7 +6,8 @@ interface.
 
 Shapes: action [36] (cos then sin coefficients of the 18 joint targets, one time point = 2 gait
 cycles), actions [T, 36], sensors [24] (0.1 * body xyz, 10 * body quaternion xyz, 10 * joint
-angles), displacement [2] (in-plane, physical units).
+angles; with ``velocity``, [30]: then 0.2 * the body's linear and angular velocity), displacement
+[2] (in-plane, physical units).
 """
 
 import functools
@@ -129,23 +130,31 @@ def simulate_action(
     )
 
 
-def sensors(data: mjx.Data) -> jax.Array:
+def sensors(data: mjx.Data, velocity: bool = False) -> jax.Array:
     """The original's 24 sensors: [0.1 * body xyz, 10 * quaternion xyz, 10 * joint angles].
 
-    MuJoCo quaternions are (w, x, y, z); pybullet's were (x, y, z, w): both drop w.
+    MuJoCo quaternions are (w, x, y, z); pybullet's were (x, y, z, w): both drop w. With
+    ``velocity``, 30: the body's velocity (``C.VELOCITY_SIZE``) follows.
     """
-    return sensors_from_qpos(data.qpos)
+    return sensors_from_qpos(data.qpos, data.qvel if velocity else None)
 
 
-def sensors_from_qpos(qpos: jax.Array) -> jax.Array:
-    """:func:`sensors` of one world's qpos [nq] (any backend's)."""
-    return jnp.concatenate(
-        [
-            C.POSITION_SCALE * qpos[_XYZ],
-            C.QUATERNION_SCALE * qpos[_QUAT_XYZ],
-            C.ANGLE_SCALE * qpos[_JOINTS],
-        ]
-    )
+def sensors_from_qpos(qpos: jax.Array, qvel: jax.Array | None = None) -> jax.Array:
+    """:func:`sensors` of one world's qpos [nq] and, for the velocity sensors, qvel [nv] (any
+    backend's)."""
+    parts = [
+        C.POSITION_SCALE * qpos[_XYZ],
+        C.QUATERNION_SCALE * qpos[_QUAT_XYZ],
+        C.ANGLE_SCALE * qpos[_JOINTS],
+    ]
+    if qvel is not None:
+        parts.append(C.VELOCITY_SCALE * qvel[: C.VELOCITY_SIZE])
+    return jnp.concatenate(parts)
+
+
+def state_size(velocity: bool = False) -> int:
+    """The length of :func:`sensors`' vector."""
+    return C.SENSOR_SIZE + (C.VELOCITY_SIZE if velocity else 0)
 
 
 def relative_sensors(state: jax.Array, origin: jax.Array) -> jax.Array:

@@ -31,6 +31,12 @@ N_SETTLE_STEPS = round(SETTLE_DURATION / SIM_DT)  # 400
 # Sensors (original getState, SENSORS = 24): [0.1 * body xyz, 10 * body quaternion xyz, 10 * the
 # 18 joint angles].
 SENSOR_SIZE = 24
+# Optional body velocities (HexapodConfig.sensor_velocity), appended after the 24: the free
+# joint's qvel, linear xyz then angular xyz. At the end of a time point the body still moves at
+# about 2.5 units/s, and zeroing that velocity moves the next time point's displacement by 1.0-1.4
+# units (results/hexapod-paper-cpu/README.md): the 24 position sensors do not determine it.
+VELOCITY_SIZE = 6
+VELOCITY_SCALE = 0.2
 POSITION_SCALE = 0.1
 QUATERNION_SCALE = 10.0
 ANGLE_SCALE = 10.0
