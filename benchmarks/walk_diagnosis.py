@@ -20,8 +20,16 @@ Then the physics' own sensitivity: the grid's policies from rest with every omeg
 distance between their displacements after each time point. It bounds what any plan from rest can
 know of the outcome it asks for.
 
-Writes the rows and the sensitivities as JSON. On a CPU with the C MuJoCo backend, 20 targets
-take about a minute.
+Then what the state does not show (``velocity_sensitivity``): 200 walks of the proposer's
+policies at a fresh random omega every time point; after each time point but the last, the next
+time point is run again with the body's velocity (the free joint's qvel) zeroed, the joints'
+qvel zeroed, or every qvel scaled, and the median change of the next displacement is printed
+next to the body's speed. And the predictor's one-step error on the run's own dataset
+(``one_step_errors``): from every recorded state, teacher forced, the median xy error of the
+next time point per time point of the playouts, random and proposer playouts apart.
+
+Writes the rows, the sensitivities and the one-step errors as JSON. On a CPU with the C MuJoCo
+backend, 20 targets take about two minutes.
 
 Example:
   python benchmarks/walk_diagnosis.py runs/hexapod walk_diagnosis.json --targets 20
@@ -106,7 +114,18 @@ def main(run_dir: str, out: str, n: int = 20) -> list[dict]:
     print("omega moved by, median displacement change after time points 1 to", config.horizon)
     for delta, changes in sensitivity.items():
         print(delta, [round(c, 3) for c in changes])
-    result = {"targets": n, "rows": rows, "final_median": median(final), "sensitivity": sensitivity}
+    velocity = velocity_sensitivity(config, sim, params["proposer"])
+    print("mid-walk next-displacement change (median) when the velocity is changed")
+    for row in velocity:
+        print({k: round(v, 3) for k, v in row.items()})
+    one_step = one_step_errors(config, model, params, state["dataset"])
+    print("one-step xy error on the dataset (median), per time point of the playouts")
+    for kind, errors in one_step.items():
+        print(kind, [round(e, 3) for e in errors])
+    result = {
+        "targets": n, "rows": rows, "final_median": median(final), "sensitivity": sensitivity,
+        "velocity_sensitivity": velocity, "one_step_errors": one_step,
+    }  # fmt: skip
     with open(out, "w") as f:
         json.dump(result, f, indent=2)
     return rows
@@ -133,6 +152,74 @@ def omega_sensitivity(config, sim, omegas, proposer_params, deltas=(1e-4, 1e-3, 
         change = np.linalg.norm(displacements(moved) - base, axis=-1)
         result[str(delta)] = [float(c) for c in np.median(change, axis=1)]
     return result
+
+
+def _qvel(sim, data_batch) -> np.ndarray:
+    """W worlds' qvel [W, nv] (either backend)."""
+    if isinstance(data_batch, np.ndarray):  # C MuJoCo rows (time, qpos, qvel)
+        nq, nv = sim.mj_model.nq, sim.mj_model.nv
+        return data_batch[:, 1 + nq : 1 + nq + nv]
+    return np.asarray(data_batch.qvel)
+
+
+def _change_qvel(sim, data_batch, factor: np.ndarray):
+    """W worlds' data with every qvel [nv] multiplied by ``factor`` [nv] (either backend)."""
+    if isinstance(data_batch, np.ndarray):
+        rows, nq = data_batch.copy(), sim.mj_model.nq
+        rows[:, 1 + nq : 1 + nq + factor.shape[0]] *= factor
+        return rows
+    return data_batch.replace(qvel=data_batch.qvel * factor)
+
+
+def velocity_sensitivity(config, sim, proposer_params, n: int = 200, seed: int = 0) -> list[dict]:
+    """[{time_point, speed, step, <variant>: change}] over ``n`` walks at fresh random omegas:
+    the median change of the next time point's displacement (units) when its start's qvel is
+    changed, next to the body's in-plane speed and the unchanged step's length."""
+    rng = np.random.default_rng(seed)
+    nv = hexapod.load_mj_model().nv
+    body = np.r_[np.zeros(6), np.ones(nv - 6)]  # the free joint's 6 velocities zeroed
+    variants = {"body_zero": body, "joints_zero": 1 - body, "all_zero": np.zeros(nv),
+                "all_x0.5": np.full(nv, 0.5), "all_x0.9": np.full(nv, 0.9)}  # fmt: skip
+    data = sim.start_batch(n)
+    states, rows = sim.sensors(data), []
+    for t in range(1, config.horizon):
+        omegas = rng.uniform(-1, 1, (n, 2)).astype(np.float32)
+        data, states = sim.step(data, sim.policy_actions(proposer_params, states, omegas))
+        omegas = rng.uniform(-1, 1, (n, 2)).astype(np.float32)
+        action = sim.policy_actions(proposer_params, states, omegas)
+        before = np.asarray(sim.body_xy(data))
+
+        def step(d, action=action, before=before):  # the next displacement from d
+            return np.asarray(sim.body_xy(sim.step(d, action)[0])) - before
+
+        same = step(data)
+        row = {
+            "time_point": t,
+            "speed": float(np.median(np.linalg.norm(_qvel(sim, data)[:, :2], axis=-1))),
+            "step": float(np.median(np.linalg.norm(same, axis=-1))),
+        }
+        for name, factor in variants.items():
+            moved = step(_change_qvel(sim, data, factor.astype(np.float32)))
+            row[name] = float(np.median(np.linalg.norm(moved - same, axis=-1)))
+        rows.append(row)
+    return rows
+
+
+def one_step_errors(config, model, params, dataset) -> dict:
+    """{'random': [L], 'proposer': [L]}: the predictor's median one-step xy error (units) from
+    every recorded state of the run's dataset (teacher forced), per time point of the playouts."""
+    n = int(dataset.size)
+    starts, actions, states = (np.asarray(x[:n]) for x in (dataset.starts, dataset.actions,
+                                                             dataset.states))  # fmt: skip
+    before = np.concatenate([starts[:, None], states[:, :-1]], axis=1)  # [n, L, S]
+    one = lambda s, a: hexapod_training.predict_rollout(model, params["predictor"], s, a[None])[0][
+        0
+    ]
+    predicted = np.asarray(jax.jit(jax.vmap(jax.vmap(one)))(before, actions))
+    xy = lambda s: np.asarray(hexapod_training.displacement(s, np.zeros_like(s)))
+    error = np.linalg.norm(xy(predicted) - xy(states), axis=-1)  # [n, L]
+    kinds = {"random": error[: config.random_playouts], "proposer": error[config.random_playouts :]}
+    return {k: [float(e) for e in np.median(v, axis=0)] for k, v in kinds.items() if len(v)}
 
 
 if __name__ == "__main__":
