@@ -212,9 +212,11 @@ def one_step_errors(config, model, params, dataset) -> dict:
     starts, actions, states = (np.asarray(x[:n]) for x in (dataset.starts, dataset.actions,
                                                              dataset.states))  # fmt: skip
     before = np.concatenate([starts[:, None], states[:, :-1]], axis=1)  # [n, L, S]
-    one = lambda s, a: hexapod_training.predict_rollout(model, params["predictor"], s, a[None])[0][
-        0
-    ]
+
+    def one(state, action):  # the predicted mean after one action
+        means, _ = hexapod_training.predict_rollout(model, params["predictor"], state, action[None])
+        return means[0]
+
     predicted = np.asarray(jax.jit(jax.vmap(jax.vmap(one)))(before, actions))
     xy = lambda s: np.asarray(hexapod_training.displacement(s, np.zeros_like(s)))
     error = np.linalg.norm(xy(predicted) - xy(states), axis=-1)  # [n, L]

@@ -321,7 +321,7 @@ class HexapodConfig:
 
     @property
     def state_size(self) -> int:
-        """Numbers per state (hexapod.state_size)."""
+        """Numbers per state: the length of ``hexapod.sensors(data, sensor_velocity)``."""
         return HC.SENSOR_SIZE + (HC.VELOCITY_SIZE if self.sensor_velocity else 0)
 
     def to_json(self) -> str:

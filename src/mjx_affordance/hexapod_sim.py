@@ -491,9 +491,9 @@ class MujocoHexapodSimulator(HexapodSimulator):
     def sensors(self, data_batch) -> jax.Array:
         rows = np.asarray(data_batch)
         qpos = jnp.asarray(rows[:, self._qpos], jnp.float32)
-        if not self.config.sensor_velocity:
-            return jax.vmap(hexapod.sensors_from_qpos)(qpos)
-        qvel = jnp.asarray(rows[:, self._qvel], jnp.float32)
+        qvel = (
+            jnp.asarray(rows[:, self._qvel], jnp.float32) if self.config.sensor_velocity else None
+        )
         return jax.vmap(hexapod.sensors_from_qpos)(qpos, qvel)
 
     def body_xy(self, data_batch) -> jax.Array:

@@ -383,6 +383,11 @@ def _cuts(t, horizon: int, options: GradientOptions):
     return segment_cut | full_cut, full_cut
 
 
+def _sensors(model, data: mjx.Data, dtype) -> jax.Array:
+    """ONE world's absolute sensors as the model's states hold them (velocities or not)."""
+    return hexapod.sensors(data, model.sensor_velocity).astype(dtype)
+
+
 def _true_walk(model, params, start, omega, horizon: int, physics: HexapodPhysics, options, step):
     """ONE grid point, true mode: (actions [T, 36], states [T, 24]) relative to the start.
 
@@ -397,15 +402,13 @@ def _true_walk(model, params, start, omega, horizon: int, physics: HexapodPhysic
         physics_cut, full_cut = _cuts(t, horizon, options)
         offset = jnp.where(physics_cut, state[:2], offset)  # the displacement so far
         data = _gate(data, physics_cut)
-        sensors = hexapod.sensors(data, model.sensor_velocity).astype(
-            start.dtype
-        )  # no gradient at a cut
+        sensors = _sensors(model, data, start.dtype)  # no gradient at a cut
         anchor = jnp.where(physics_cut, jax.lax.stop_gradient(sensors[:2]), anchor)
         state = jnp.where(physics_cut, jnp.concatenate([offset, sensors[2:]]), state)
         offset, state = _gate((offset, state), full_cut)
         action = model.nets.proposer.apply(params["proposer"], state, omega)
         data = step(data, action)
-        sensors = hexapod.sensors(data, model.sensor_velocity).astype(start.dtype)
+        sensors = _sensors(model, data, start.dtype)
         state = jnp.concatenate([offset + sensors[:2] - anchor, sensors[2:]])
         return (data, state, offset, anchor), (action, state)
 
@@ -423,9 +426,7 @@ def _hybrid_walk(model, params, start, omega, horizon: int, physics: HexapodPhys
         data, state, raw_sigma = carry
         action = model.nets.proposer.apply(params["proposer"], state, omega)
         data = step(stop(data), stop(action))
-        true = hexapod.relative_sensors(
-            hexapod.sensors(data, model.sensor_velocity).astype(start.dtype), start_state
-        )
+        true = hexapod.relative_sensors(_sensors(model, data, start.dtype), start_state)
         predicted, raw_sigma = model.nets.predictor.apply(
             params["predictor"], state, raw_sigma, action
         )

@@ -152,11 +152,6 @@ def sensors_from_qpos(qpos: jax.Array, qvel: jax.Array | None = None) -> jax.Arr
     return jnp.concatenate(parts)
 
 
-def state_size(velocity: bool = False) -> int:
-    """The length of :func:`sensors`' vector."""
-    return C.SENSOR_SIZE + (C.VELOCITY_SIZE if velocity else 0)
-
-
 def relative_sensors(state: jax.Array, origin: jax.Array) -> jax.Array:
     """Sensor vectors [..., 24] with the body's xy taken relative to ``origin``'s [..., 24].
 
