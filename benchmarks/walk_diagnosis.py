@@ -76,7 +76,7 @@ def main(run_dir: str, out: str, n: int = 20) -> list[dict]:
         return jax.vmap(one)(states, origins)
 
     def gap(grids):  # distance from each target to its grid's surface [n]
-        omegas = control._invert_grids(grids, targets, side, symmetric)
+        omegas = control.invert_grids(grids, targets, side, symmetric)
         return np.linalg.norm(np.asarray(interpolate(grids, omegas) - targets), axis=-1)
 
     data = sim.start_batch(n)

@@ -86,7 +86,7 @@ def make_planner(
 
 
 @functools.partial(jax.jit, static_argnames=("side", "symmetric"))
-def _invert_grids(outcomes: jax.Array, targets: jax.Array, side: int, symmetric: bool):
+def invert_grids(outcomes: jax.Array, targets: jax.Array, side: int, symmetric: bool):
     """grid.omega_for_target per world: grids [W, G, 2], targets [W, 2] -> omegas [W, 2]."""
     invert = lambda g, t: grid.omega_for_target(g, t, side, symmetric=symmetric)
     return jax.vmap(invert)(outcomes, targets)
@@ -105,7 +105,7 @@ def true_grids(model, params, sim, data, steps: int) -> jax.Array:
 def _true_plan(model, params, sim, data, targets, steps_left: int) -> jax.Array:
     """Omegas [W, 2] by the inverse map of each world's TRUE grid: G forks per world."""
     outcomes = true_grids(model, params, sim, data, steps_left)
-    return _invert_grids(outcomes, targets, model.side, model.symmetric)
+    return invert_grids(outcomes, targets, model.side, model.symmetric)
 
 
 def random_grid_targets(
@@ -162,7 +162,7 @@ def walk_to_targets(
     start = sim.sensors(data)
     state = start
     side = model.side if measure_side is None else measure_side  # of the grid that is inverted
-    invert = lambda grids: _invert_grids(grids, targets, side, model.symmetric)
+    invert = lambda grids: invert_grids(grids, targets, side, model.symmetric)
     if planner == "corrected" or (planner == "measured" and measure_side is None):
         actual = jnp.asarray(sim.grid_outcomes(params["proposer"], config.horizon)["displacement"])
     elif planner == "measured":  # the actual map on another lattice, from rest

@@ -9,9 +9,10 @@ the summary of :func:`summarise` (keys documented in the README).
 import importlib.metadata
 import json
 import pathlib
-import shutil
 
 import numpy as np
+
+from mjx_affordance import checkpoint
 
 NAMES = ("config.json", "history.json", "metrics.json", "learning_curves.png")
 # Fields a resumed run may change: it adds action spaces or seeds to the same experiment.
@@ -57,9 +58,7 @@ def prepare_out(out: pathlib.Path, config, *, resume: bool, overwrite: bool) -> 
 
 def write_history(out: pathlib.Path, history: dict) -> None:
     """history.json, through a temporary file (a killed run keeps the last complete one)."""
-    tmp = pathlib.Path(out) / "history.json.tmp"
-    tmp.write_text(json.dumps(history, indent=1))
-    shutil.move(tmp, pathlib.Path(out) / "history.json")
+    checkpoint.write_atomic(pathlib.Path(out) / "history.json", json.dumps(history, indent=1))
 
 
 def _std(values) -> float:
