@@ -227,7 +227,9 @@ class HexapodConfig:
     action_scale: float = 0.3  # proposer bound: 0.3 tanh
     # The state: the original's 24 sensors, or (True) those and the body's 6 velocities
     # (hexapod.sensors). At the end of a time point a walking body still moves at about 2.5
-    # units/s, which the 24 do not show (results/hexapod-paper-cpu/README.md).
+    # units/s, which the 24 do not show (results/hexapod-velocity-cpu/README.md). The default is
+    # the original's (runs saved before the field existed load with it); the paper and quick
+    # presets turn it on.
     sensor_velocity: bool = False
     # Predictor: Gaussian NLL over multi-step unrolls from the playout start (the rest state).
     nll_form: NllForm = "standard"
@@ -329,9 +331,10 @@ class HexapodConfig:
 
 
 HEXAPOD_PRESETS = {
-    "paper": HexapodConfig(),
+    "paper": HexapodConfig(sensor_velocity=True),
     # A few minutes on a 2-core CPU.
     "quick": HexapodConfig(
+        sensor_velocity=True,
         random_playouts=400,
         proposer_playouts_per_cycle=100,
         collect_batch=50,  # MJX on a 2-core CPU runs fastest at 20-50 worlds (hexapod_sim)
@@ -348,8 +351,9 @@ HEXAPOD_PRESETS = {
         walk_targets=4,
     ),
 }
-HEXAPOD_PRESETS["tiny"] = dataclasses.replace(
+HEXAPOD_PRESETS["tiny"] = dataclasses.replace(  # the tests' size; the original's 24 sensors
     HEXAPOD_PRESETS["quick"],
+    sensor_velocity=False,
     grid_side=3,
     horizon=2,
     playout_length=3,
