@@ -7,9 +7,10 @@ argument, so the dynamics are a value, not a code path:
 - reacher: ``rollout(model, params, image, scene) -> outcomes [G, 24]``. The grid's actions are
   the proposer's on the features of ``image`` [24, 24]; ``scene`` (``reacher.Scene``) is where the
   physics runs (the learned rollout ignores it).
-- hexapod: ``rollout(model, params, start, horizon) -> (actions [G, T, 36], states [G, T, 24],
-  raw_sigmas [G, T, 24] or None)``, closed loop from the start state [24] (xy = 0) over T =
-  ``horizon`` time points. ``raw_sigmas`` is None where there is no predicted uncertainty.
+- hexapod: ``rollout(model, params, start, horizon) -> (actions [G, T, 36], states [G, T, S],
+  raw_sigmas [G, T, S] or None)``, closed loop from the start state [S] (xy = 0) over T =
+  ``horizon`` time points; S is the config's ``state_size`` (24 sensors, 30 with the body's
+  velocities). ``raw_sigmas`` is None where there is no predicted uncertainty.
 
 ``params`` is {'predictor', 'proposer'}. The learned rollouts are ``training.predicted_grid`` and
 ``hexapod_training.imagine_grid``. Modes (:func:`reacher_rollout`, :func:`hexapod_rollout`):
@@ -162,7 +163,7 @@ class HexapodPhysics(NamedTuple):
     accurate: mjx.Model
     differentiable: mjx.Model
     start_data: mjx.Data  # ONE world, absolute
-    start_state: jax.Array  # [24] its sensors, absolute ([30] with velocity)
+    start_state: jax.Array  # [S] its sensors, absolute (S = 24, or 30 with velocities)
     n_substeps: int  # steps per time point
     dt: float  # the models' timestep, s (static: the clock's phases are constants)
     world_group: int | None  # on the CPU, worlds stepped at once (hexapod_sim's LAPACK note)
@@ -389,7 +390,7 @@ def _sensors(model, data: mjx.Data, dtype) -> jax.Array:
 
 
 def _true_walk(model, params, start, omega, horizon: int, physics: HexapodPhysics, options, step):
-    """ONE grid point, true mode: (actions [T, 36], states [T, 24]) relative to the start.
+    """ONE grid point, true mode: (actions [T, 36], states [T, S]) relative to the start.
 
     The state the proposer reads is the sensors with xy = offset + (xy - anchor): equal to the
     xy relative to the start, but at a cut the physics state and the anchor are stopped while
@@ -442,9 +443,9 @@ def hexapod_rollout(
     mode: str, physics: HexapodPhysics | None = None, options: GradientOptions | None = None
 ) -> HexapodRollout:
     """The hexapod rollout of ``mode`` (module docstring): ``(model, params, start, horizon) ->
-    (actions [G, T, 36], states [G, T, 24], raw_sigmas [G, T, 24] or None)``.
+    (actions [G, T, 36], states [G, T, S], raw_sigmas [G, T, S] or None)``.
 
-    ``start`` [24] is the start relative to itself (xy = 0), as ``hexapod_training`` uses it; the
+    ``start`` [S] is the start relative to itself (xy = 0), as ``hexapod_training`` uses it; the
     MJX modes start the physics from ``physics.start_data`` (its sensors must be ``start``'s up
     to xy). Raw sigmas come only from the learned mode (the uncertainty regulariser penalises
     imagined outcomes; the true and hybrid outcomes are the simulator's).

@@ -153,7 +153,8 @@ def sensors_from_qpos(qpos: jax.Array, qvel: jax.Array | None = None) -> jax.Arr
 
 
 def relative_sensors(state: jax.Array, origin: jax.Array) -> jax.Array:
-    """Sensor vectors [..., 24] with the body's xy taken relative to ``origin``'s [..., 24].
+    """Sensor vectors [..., S] with the body's xy taken relative to ``origin``'s [..., S]
+    (S = 24, or 30 with the velocities: only the first two numbers change).
 
     The networks see states in this form (translation invariant in the plane): a playout's states
     relative to its start, a plan's relative to the state it starts from.
