@@ -139,40 +139,41 @@ def run(
         out, config.to_json(), resume=resume, overwrite=overwrite, defaults=defaults
     )
     state = experiment.initial_state()
-    mngr = checkpoint.manager(out, config.checkpoint_keep)
-    history = checkpoint.read_history(out)
-    first = 0
-    if resume and mngr.latest_step() is not None:
-        first = mngr.latest_step() + 1
-        state = checkpoint.restore(mngr, first - 1, state)
-        history = history[:first]
-    if experiment.finished(history) or first >= experiment.max_stages:
-        mngr.close()
-        return state
-    compile_seconds = experiment.compile(state)
-    root = jax.random.key(config.seed)
-    last = (
-        experiment.max_stages
-        if max_stages is None
-        else min(experiment.max_stages, first + max_stages)
-    )
-    progress = tqdm(range(first, last), desc="stages", disable=not show_progress)
-    for stage in progress:
-        state, log = experiment.run_stage(stage, state, jax.random.fold_in(root, stage), progress)
-        log = {"stage": stage, **log}
-        if stage == first:
-            log["compile_s"] = {**compile_seconds, **log.get("compile_s", {})}
-        raise_if_not_finite(log, stage, "the stage's results")
-        raise_if_state_not_finite(state, stage)
-        # The log first, then the checkpoint: a kill between the two leaves one entry more than
-        # checkpoints, which a resume drops (history[:first]); the other order would lose a log.
-        history.append(log)
-        checkpoint.write_history(out, history)
-        checkpoint.save(mngr, stage, state)
-        if experiment.finished(history):
-            break
-    progress.close()
-    mngr.close()
+    # The manager closes on every way out (its background threads otherwise outlive an error).
+    with checkpoint.manager(out, config.checkpoint_keep) as mngr:
+        history = checkpoint.read_history(out)
+        first = 0
+        if resume and mngr.latest_step() is not None:
+            first = mngr.latest_step() + 1
+            state = checkpoint.restore(mngr, first - 1, state)
+            history = history[:first]
+        if experiment.finished(history) or first >= experiment.max_stages:
+            return state
+        compile_seconds = experiment.compile(state)
+        root = jax.random.key(config.seed)
+        last = (
+            experiment.max_stages
+            if max_stages is None
+            else min(experiment.max_stages, first + max_stages)
+        )
+        progress = tqdm(range(first, last), desc="stages", disable=not show_progress)
+        for stage in progress:
+            state, log = experiment.run_stage(
+                stage, state, jax.random.fold_in(root, stage), progress
+            )
+            log = {"stage": stage, **log}
+            if stage == first:
+                log["compile_s"] = {**compile_seconds, **log.get("compile_s", {})}
+            raise_if_not_finite(log, stage, "the stage's results")
+            raise_if_state_not_finite(state, stage)
+            # The log first, then the checkpoint: a kill between the two leaves one entry more than
+            # checkpoints, which a resume drops (history[:first]); the other order would lose a log.
+            history.append(log)
+            checkpoint.write_history(out, history)
+            checkpoint.save(mngr, stage, state)
+            if experiment.finished(history):
+                break
+        progress.close()
     return state
 
 
@@ -431,13 +432,11 @@ def load_run(out: pathlib.Path) -> tuple[object, Experiment, dict]:
         raise FileNotFoundError(f"{out} holds no run (no {checkpoint.CONFIG_NAME})")
     config = configs.config_from_json(config_path.read_text())
     experiment = make_experiment(config, sharding.make_mesh(jax.local_devices()[:1]))
-    mngr = checkpoint.manager(out, config.checkpoint_keep)
-    step = mngr.latest_step()
-    if step is None:
-        mngr.close()
-        raise FileNotFoundError(f"{out} has no complete checkpoint yet")
-    state = checkpoint.restore(mngr, step, experiment.initial_state())
-    mngr.close()
+    with checkpoint.manager(out, config.checkpoint_keep) as mngr:
+        step = mngr.latest_step()
+        if step is None:
+            raise FileNotFoundError(f"{out} has no complete checkpoint yet")
+        state = checkpoint.restore(mngr, step, experiment.initial_state())
     return config, experiment, state
 
 
@@ -459,9 +458,8 @@ def export_run(run_dir: pathlib.Path, out: pathlib.Path) -> dict:
     if out.exists() and any(out.iterdir()):
         raise FileExistsError(f"{out} is not empty; choose another --out")
     config, experiment, state = load_run(run_dir)
-    mngr = checkpoint.manager(run_dir, config.checkpoint_keep)
-    step = mngr.latest_step()
-    mngr.close()
+    with checkpoint.manager(run_dir, config.checkpoint_keep) as mngr:
+        step = mngr.latest_step()
     fresh = experiment.initial_state()
     kept = {
         name: fresh[name] if name == "dataset" or name.endswith("_opt") else value
@@ -471,9 +469,8 @@ def export_run(run_dir: pathlib.Path, out: pathlib.Path) -> dict:
     for path in run_dir.iterdir():
         if path.is_file() and path.suffix != ".tmp":
             shutil.copy2(path, out / path.name)
-    mngr = checkpoint.manager(out, 1)
-    checkpoint.save(mngr, step, kept)
-    mngr.close()
+    with checkpoint.manager(out, 1) as mngr:
+        checkpoint.save(mngr, step, kept)
     info = {
         "source": str(run_dir),
         "step": step,
