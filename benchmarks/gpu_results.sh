@@ -1,0 +1,89 @@
+#!/usr/bin/env bash
+# The GPU records (results/hexapod-paper, results/rl-reacher, results/rl-hexapod), stage by
+# stage, each resumable: a stage stopped by the time limit continues where it was on the next call
+# (training from its last checkpoint, RL from its last complete (action space, seed) run).
+#
+#   benchmarks/gpu_results.sh OUT STAGE...     stages, in this order if all are wanted:
+#     hexapod        train hexapod --preset paper (runs/hx), evaluate, export, walk_planners.py
+#     reacher        train reacher --preset paper --no-evaluate (runs/reacher), export
+#     rl-reacher     rl reacher --preset paper --seeds 3 on the reacher export (runs/rl-reacher)
+#     rl-hexapod     rl hexapod --preset paper --seeds 3 on the hexapod export (runs/rl-hexapod)
+#     rl-throughput  benchmarks/rl_throughput.py, both robots
+#
+# OUT gets each stage's log and a copy of its results (exports whole, runs without checkpoints).
+# LIMIT_S (seconds from the start; default: none) skips a stage that would start with less than
+# its minimum left and stops a running one in time to copy what it has. HEXAPOD_EXPORT and
+# REACHER_EXPORT choose other trained proposers for the RL stages (default: the exports of the
+# first two stages); PYTHON the interpreter (default python3). RL_REACHER_STEPS and
+# RL_HEXAPOD_STEPS set num_timesteps (default 491 520 and 204 800: 2/3 and 1/2 of the presets',
+# to fit 3 seeds x 2 action spaces into fewer device minutes; rl_throughput.py sizes them).
+set -uo pipefail
+out=$(realpath -m "${1:?usage: gpu_results.sh OUT STAGE...}")
+shift
+mkdir -p "$out" runs
+limit=${LIMIT_S:-1000000}
+t0=$SECONDS
+py=${PYTHON:-python3}
+mj="$py -m mjx_affordance.cli"
+hexapod_export=${HEXAPOD_EXPORT:-runs/hx-export}
+reacher_export=${REACHER_EXPORT:-runs/reacher-export}
+
+stage() {  # NAME MIN_SECONDS COMMAND...: runs COMMAND into OUT/NAME.log within the time left
+    local name=$1 need=$2 left=$((limit - (SECONDS - t0)))
+    shift 2
+    if ((left < need)); then
+        echo "skip $name: $left s left, it needs $need"
+        return 1
+    fi
+    echo "$name: $*"
+    local start=$SECONDS rc=0
+    timeout $((left - 10)) "$@" >"$out/$name.log" 2>&1 || rc=$?
+    echo "$name: exit $rc after $((SECONDS - start)) s"
+    tail -n 3 "$out/$name.log"
+    return $rc
+}
+
+keep() {  # RUN_DIR NAME [all]: copies a run's files (with its checkpoints if "all") to OUT/NAME
+    [ -d "$1" ] || return 0
+    mkdir -p "$out/$2"
+    if [ "${3:-}" = all ]; then cp -r "$1"/. "$out/$2/"; else find "$1" -maxdepth 1 -type f -exec cp {} "$out/$2/" \;; fi
+}
+
+"$py" -c "import jax, mujoco, sys; print(jax.__version__, mujoco.__version__, sys.version.split()[0], jax.devices())"
+for name in "$@"; do
+    case $name in
+    hexapod)
+        stage hexapod-train 200 $mj train hexapod --preset paper --out runs/hx --resume
+        keep runs/hx hexapod-paper
+        [ -d runs/hx-export ] || stage hexapod-export 30 $mj export runs/hx --out runs/hx-export
+        keep runs/hx-export hx-export all
+        stage hexapod-walk 60 $py benchmarks/walk_planners.py runs/hx \
+            "$out/hexapod-paper/walk_planners.json" --modes continue restart measured_x2
+        ;;
+    reacher)
+        stage reacher-train 120 $mj train reacher --preset paper --out runs/reacher \
+            --no-evaluate --resume &&
+            { [ -d runs/reacher-export ] ||
+                stage reacher-export 30 $mj export runs/reacher --out runs/reacher-export; }
+        keep runs/reacher-export reacher-export all
+        ;;
+    rl-reacher)
+        stage rl-reacher 150 $mj rl reacher --run "$reacher_export" --preset paper --seeds 3 \
+            --out runs/rl-reacher --resume --set num_timesteps="${RL_REACHER_STEPS:-491520}"
+        keep runs/rl-reacher rl-reacher
+        ;;
+    rl-hexapod)
+        stage rl-hexapod 150 $mj rl hexapod --run "$hexapod_export" --preset paper --seeds 3 \
+            --out runs/rl-hexapod --resume --set num_timesteps="${RL_HEXAPOD_STEPS:-204800}"
+        keep runs/rl-hexapod rl-hexapod
+        ;;
+    rl-throughput)
+        stage rl-throughput 120 $py benchmarks/rl_throughput.py --robots hexapod reacher \
+            --out "$out/rl_throughput.json"
+        ;;
+    *)
+        echo "unknown stage $name (hexapod, reacher, rl-reacher, rl-hexapod, rl-throughput)"
+        exit 2
+        ;;
+    esac
+done
