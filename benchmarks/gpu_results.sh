@@ -3,7 +3,7 @@
 # stage, each resumable: a stage stopped by the time limit continues where it was on the next call
 # (training from its last checkpoint, RL from its last complete (action space, seed) run).
 #
-#   benchmarks/gpu_results.sh OUT STAGE...     stages, in this order if all are wanted:
+#   benchmarks/gpu_results.sh OUT STAGE...     (from the repository root) stages, in this order:
 #     hexapod        train hexapod --preset paper (runs/hx), evaluate, export, walk_planners.py
 #     reacher        train reacher --preset paper --no-evaluate (runs/reacher), export
 #     rl-reacher     rl reacher --preset paper --seeds 3 on the reacher export (runs/rl-reacher)

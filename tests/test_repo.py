@@ -30,3 +30,22 @@ def test_the_code_passes_the_linter():
             [sys.executable, "-m", "ruff", *command, *paths], capture_output=True, text=True
         )
         assert done.returncode == 0, done.stdout + done.stderr
+
+
+def test_gpu_results_script_skips_what_its_time_limit_leaves_no_room_for(tmp_path):
+    """``benchmarks/gpu_results.sh`` starts no stage it has no time for; unknown stages fail."""
+    env = {"PATH": "/usr/bin:/bin", "PYTHON": sys.executable, "LIMIT_S": "1"}
+    script = str(ROOT / "benchmarks" / "gpu_results.sh")
+    done = subprocess.run(
+        ["bash", script, str(tmp_path / "out"), "hexapod", "rl-reacher"],
+        capture_output=True, text=True, cwd=tmp_path, env=env,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stdout + done.stderr
+    for stage in ("hexapod-train", "hexapod-export", "hexapod-walk", "rl-reacher"):
+        assert f"skip {stage}:" in done.stdout
+    assert not (tmp_path / "runs" / "hx").exists()
+    done = subprocess.run(
+        ["bash", script, str(tmp_path / "out"), "nonsense"],
+        capture_output=True, text=True, cwd=tmp_path, env=env,
+    )  # fmt: skip
+    assert done.returncode == 2 and "unknown stage nonsense" in done.stdout
