@@ -426,6 +426,12 @@ def load_run(out: pathlib.Path) -> tuple[object, Experiment, dict]:
     On ONE device (the first local one), whatever the devices the run was trained on: evaluation
     is not split, and the batch sizes need not divide by this machine's device count.
     """
+    config, experiment, state, _ = _load_latest(out)
+    return config, experiment, state
+
+
+def _load_latest(out: pathlib.Path) -> tuple[object, Experiment, dict, int]:
+    """:func:`load_run`'s config, experiment and state, and the step of that state."""
     out = pathlib.Path(out)
     config_path = out / checkpoint.CONFIG_NAME
     if not config_path.exists():
@@ -437,7 +443,7 @@ def load_run(out: pathlib.Path) -> tuple[object, Experiment, dict]:
         if step is None:
             raise FileNotFoundError(f"{out} has no complete checkpoint yet")
         state = checkpoint.restore(mngr, step, experiment.initial_state())
-    return config, experiment, state
+    return config, experiment, state, step
 
 
 EXPORT_NAME = "export.json"
@@ -457,9 +463,7 @@ def export_run(run_dir: pathlib.Path, out: pathlib.Path) -> dict:
     run_dir, out = pathlib.Path(run_dir), pathlib.Path(out)
     if out.exists() and any(out.iterdir()):
         raise FileExistsError(f"{out} is not empty; choose another --out")
-    config, experiment, state = load_run(run_dir)
-    with checkpoint.manager(run_dir, config.checkpoint_keep) as mngr:
-        step = mngr.latest_step()
+    _, experiment, state, step = _load_latest(run_dir)
     fresh = experiment.initial_state()
     kept = {
         name: fresh[name] if name == "dataset" or name.endswith("_opt") else value
