@@ -43,28 +43,47 @@ stage() {  # NAME MIN_SECONDS COMMAND...: runs COMMAND into OUT/NAME.log within 
     return $rc
 }
 
+skipped() {  # REASON NAME...: says that the stages NAME... do not run
+    local reason=$1 name
+    shift
+    for name in "$@"; do echo "skip $name: $reason"; done
+}
+
 keep() {  # RUN_DIR NAME [all]: copies a run's files (with its checkpoints if "all") to OUT/NAME
     [ -d "$1" ] || return 0
     mkdir -p "$out/$2"
-    if [ "${3:-}" = all ]; then cp -r "$1"/. "$out/$2/"; else find "$1" -maxdepth 1 -type f -exec cp {} "$out/$2/" \;; fi
+    if [ "${3:-}" = all ]; then
+        cp -r "$1"/. "$out/$2/"
+    else
+        find "$1" -maxdepth 1 -type f -exec cp {} "$out/$2/" \;
+    fi
 }
 
 "$py" -c "import jax, mujoco, sys; print(jax.__version__, mujoco.__version__, sys.version.split()[0], jax.devices())"
 for name in "$@"; do
     case $name in
     hexapod)
+        # Export and walks only from a finished run (train --resume returns at once if it is).
         stage hexapod-train 200 $mj train hexapod --preset paper --out runs/hx --resume
-        keep runs/hx hexapod-paper
-        [ -d runs/hx-export ] || stage hexapod-export 30 $mj export runs/hx --out runs/hx-export
+        trained=$?
+        keep runs/hx hexapod-paper  # also where the walks are written
+        if ((trained == 0)); then
+            [ -d runs/hx-export ] || stage hexapod-export 30 $mj export runs/hx --out runs/hx-export
+            stage hexapod-walk 60 $py benchmarks/walk_planners.py runs/hx \
+                "$out/hexapod-paper/walk_planners.json" --modes continue restart measured_x2
+        else
+            skipped "the training did not finish" hexapod-export hexapod-walk
+        fi
         keep runs/hx-export hx-export all
-        stage hexapod-walk 60 $py benchmarks/walk_planners.py runs/hx \
-            "$out/hexapod-paper/walk_planners.json" --modes continue restart measured_x2
         ;;
     reacher)
-        stage reacher-train 120 $mj train reacher --preset paper --out runs/reacher \
-            --no-evaluate --resume &&
-            { [ -d runs/reacher-export ] ||
-                stage reacher-export 30 $mj export runs/reacher --out runs/reacher-export; }
+        if stage reacher-train 120 $mj train reacher --preset paper --out runs/reacher \
+            --no-evaluate --resume; then
+            [ -d runs/reacher-export ] ||
+                stage reacher-export 30 $mj export runs/reacher --out runs/reacher-export
+        else
+            skipped "the training did not finish" reacher-export
+        fi
         keep runs/reacher-export reacher-export all
         ;;
     rl-reacher)
