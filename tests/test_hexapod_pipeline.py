@@ -1,6 +1,8 @@
 """Hexapod Algorithm 1 end to end (tiny): cycles, agreement stop, resume, evaluation, walking."""
 
+import importlib.util
 import json
+import pathlib
 
 import jax
 import jax.numpy as jnp
@@ -150,6 +152,37 @@ def test_walk_replan_modes_and_the_true_planner(full_run):
         walk_to(measure_side=5)
     with pytest.raises(ValueError, match="planner must be one of"):
         walk_to(planner="oracle")
+
+
+def _benchmark(name: str):
+    """A script of benchmarks/ as a module."""
+    path = pathlib.Path(__file__).parents[1] / "benchmarks" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(f"benchmarks_{name}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_walk_benchmarks_agree_at_their_ends(full_run, tmp_path):
+    """walk_variants.py's hold_0 is the learned planner and hold_<horizon> the measured_x2
+    planner of walk_planners.py, on the same targets."""
+    out, _ = full_run
+    horizon = tiny_config().horizon
+    planners = _benchmark("walk_planners").main(
+        str(out), str(tmp_path / "planners.json"), ["continue", "measured_x2"], (2,)
+    )
+    variants = _benchmark("walk_variants").main(
+        str(out), str(tmp_path / "variants.json"), (2,), (3,)
+    )
+    assert json.loads((tmp_path / "variants.json").read_text()) == variants
+    assert set(variants) == {
+        "lattice_3_continue_2", "lattice_3_restart_2", *(f"hold_{k}_2" for k in range(horizon + 1))
+    }  # fmt: skip
+    for name in ("median", "mean"):
+        assert variants["hold_0_2"][name] == pytest.approx(planners["continue_2"][name], abs=1e-4)
+        assert variants[f"hold_{horizon}_2"][name] == pytest.approx(
+            planners["measured_x2_2"][name], abs=1e-4
+        )
 
 
 def test_velocity_sensors_run_end_to_end(tmp_path):

@@ -1,0 +1,102 @@
+"""Two variants of the hexapod's learned walk planner, against the planners of walk_planners.py.
+
+On walk_planners.py's draws of 20 and 100 reachable targets (key 123), median and mean walk
+errors of:
+
+- ``lattice_S``: the learned planner (``continue`` and ``restart``) inverting its predicted grid
+  on an S x S lattice of omegas instead of the training grid (S = 13, 25 for a 7 x 7 grid): how
+  much of its error is the interpolation between grid points;
+- ``hold_K``: omega read once from the actual map on a 13 x 13 lattice (``measured_x2``) and held
+  for the first K time points, then the learned planner (``continue``) for the rest (K = 0: the
+  learned planner alone; K = horizon: ``measured_x2``): whether re-planning through the predictor
+  corrects the drift of a held omega or adds to it.
+
+Writes {variant_targets: {median, mean, targets}} as JSON. On a CPU with the C MuJoCo backend
+every variant takes 3-25 s.
+
+Example:
+  python benchmarks/walk_variants.py runs/hexapod walk_variants.json
+"""
+
+import argparse
+import json
+
+from mjx_affordance import platform
+
+platform.configure()
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from mjx_affordance import control, grid, hexapod_sim, hexapod_training, pipeline  # noqa: E402
+
+
+def hold_then_learned(config, params, sim, plan, targets, omega, hold: int) -> np.ndarray:
+    """Walk errors [W]: ``omega`` [W, 2] held for ``hold`` time points, then ``plan`` (a batched
+    control.make_planner) for the rest."""
+    data = sim.start_batch(targets.shape[0])
+    start = state = sim.sensors(data)
+    for t in range(config.horizon):
+        if t < hold:
+            action = sim.policy_actions(params["proposer"], state, omega)
+        else:
+            _, action, _ = plan(params, state, start, targets, config.horizon - t)
+        data, state = sim.step(data, action)
+    reached = hexapod_training.displacement(state, start)
+    return np.linalg.norm(np.asarray(reached) - np.asarray(targets), axis=-1)
+
+
+def main(run_dir: str, out: str, sizes=(20, 100), lattices=(13, 25)) -> dict:
+    config, experiment, state = pipeline.load_run(run_dir)
+    model, params = experiment.model, state["params"]
+    sim = hexapod_sim.HexapodSimulator(config, model.nets.proposer.apply, model.grid)
+    outcome = sim.grid_outcomes(params["proposer"], config.horizon)
+    fine = 2 * (config.grid_side - 1) + 1  # measured_x2's lattice
+    lattice = grid.make_control_grid(fine, symmetric=model.symmetric)
+    actual = sim.continued_outcomes(
+        params["proposer"], sim.start_batch(lattice.shape[0]), lattice, config.horizon
+    )
+    plan = jax.jit(
+        jax.vmap(control.make_planner(config, model, "continue"), in_axes=(None, 0, 0, 0, None))
+    )
+    key, results = jax.random.key(123), {}
+
+    def record(name, n, error):
+        results[f"{name}_{n}"] = {
+            "median": float(np.median(error)),
+            "mean": float(np.mean(error)),
+            "targets": n,
+        }
+        print(f"{name:>16} {n:>4} targets: median {np.median(error):.3f}", flush=True)
+        with open(out, "w") as f:  # after every variant: a stopped run keeps its rows
+            json.dump(results, f, indent=2)
+
+    for n in sizes:
+        targets = control.random_grid_targets(
+            jax.random.fold_in(key, n), outcome["displacement"], n, config
+        )
+        for side in lattices:
+            finer = model._replace(
+                grid=grid.make_control_grid(side, symmetric=model.symmetric), side=side
+            )
+            for replan in ("continue", "restart"):
+                walk = control.walk_to_targets(config, finer, params, sim, targets, replan=replan)
+                record(f"lattice_{side}_{replan}", n, walk["error"])
+        held = control.invert_grids(
+            jnp.broadcast_to(actual, (n, *actual.shape)), targets, fine, model.symmetric
+        )
+        for hold in range(config.horizon + 1):
+            error = hold_then_learned(config, params, sim, plan, targets, held, hold)
+            record(f"hold_{hold}", n, error)
+    return results
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run_dir")
+    parser.add_argument("out")
+    parser.add_argument("--targets", nargs="+", type=int, default=[20, 100])
+    parser.add_argument("--lattices", nargs="+", type=int, default=[13, 25])
+    args = parser.parse_args()
+    main(args.run_dir, args.out, tuple(args.targets), tuple(args.lattices))
