@@ -231,3 +231,15 @@ def test_cli_rejects_a_bad_override_before_compiling(tmp_path, capsys):
                   "--set", "grid_side=1", "--no-cache"])  # fmt: skip
     assert "grid_side must be an integer >= 2" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+def test_cli_keeps_every_set_option(tmp_path, capsys):
+    """``--set a --set b`` is ``--set a b``; a bad value in an earlier group still fails."""
+    argv = ["train", "--set", "a=1", "--out", "x", "--set", "b=2", "c=3"]
+    merged = ["train", "--set", "a=1", "b=2", "c=3", "--out", "x"]
+    assert cli.merge_set_options(argv) == merged
+    assert cli.merge_set_options(["train", "--out", "x"]) == ["train", "--out", "x"]
+    with pytest.raises(SystemExit):
+        cli.main(["train", "hexapod", "--preset", "tiny", "--out", str(tmp_path / "x"),
+                  "--set", "grid_side=1", "--set", "seed=0", "--no-cache"])  # fmt: skip
+    assert "grid_side must be an integer >= 2" in capsys.readouterr().err

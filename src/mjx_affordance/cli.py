@@ -228,10 +228,32 @@ def _demo(args: Demo) -> None:
     print(f"figures in {args.out}")
 
 
+def merge_set_options(argv: list[str]) -> list[str]:
+    """Joins every ``--set`` group of ``argv`` into the first, so that ``--set a=1 --set b=2``
+    means ``--set a=1 b=2`` (tyro would keep only the last group)."""
+    merged, values, first = [], [], None
+    i = 0
+    while i < len(argv):
+        if argv[i] == "--set":
+            if first is None:
+                first = len(merged)
+            i += 1
+            while i < len(argv) and not argv[i].startswith("-"):
+                values.append(argv[i])
+                i += 1
+        else:
+            merged.append(argv[i])
+            i += 1
+    if first is not None:
+        merged[first:first] = ["--set", *values]
+    return merged
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point of the ``mjx-affordance`` console script."""
     from mjx_affordance import platform
 
+    argv = merge_set_options(sys.argv[1:] if argv is None else list(argv))
     args = tyro.extras.subcommand_cli_from_dict(
         {
             "train": Train,
