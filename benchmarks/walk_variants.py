@@ -11,8 +11,8 @@ errors of:
   learned planner alone; K = horizon: ``measured_x2``): whether re-planning through the predictor
   corrects the drift of a held omega or adds to it.
 
-Writes {variant_targets: {median, mean, targets}} as JSON. On a CPU with the C MuJoCo backend
-every variant takes 3-25 s.
+Writes {variant_targets: {median, mean, targets}} as JSON. The physics is MJX on every device,
+as in walk_planners.py; on a 2-core CPU every variant takes 3-25 s.
 
 Example:
   python benchmarks/walk_variants.py runs/hexapod walk_variants.json
@@ -26,7 +26,6 @@ from mjx_affordance import platform
 platform.configure()
 
 import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from mjx_affordance import control, grid, hexapod_sim, hexapod_training, pipeline  # noqa: E402
@@ -53,10 +52,6 @@ def main(run_dir: str, out: str, sizes=(20, 100), lattices=(13, 25)) -> dict:
     sim = hexapod_sim.HexapodSimulator(config, model.nets.proposer.apply, model.grid)
     outcome = sim.grid_outcomes(params["proposer"], config.horizon)
     fine = 2 * (config.grid_side - 1) + 1  # measured_x2's lattice
-    lattice = grid.make_control_grid(fine, symmetric=model.symmetric)
-    actual = sim.continued_outcomes(
-        params["proposer"], sim.start_batch(lattice.shape[0]), lattice, config.horizon
-    )
     plan = jax.jit(
         jax.vmap(control.make_planner(config, model, "continue"), in_axes=(None, 0, 0, 0, None))
     )
@@ -83,12 +78,14 @@ def main(run_dir: str, out: str, sizes=(20, 100), lattices=(13, 25)) -> dict:
             for replan in ("continue", "restart"):
                 walk = control.walk_to_targets(config, finer, params, sim, targets, replan=replan)
                 record(f"lattice_{side}_{replan}", n, walk["error"])
-        held = control.invert_grids(
-            jnp.broadcast_to(actual, (n, *actual.shape)), targets, fine, model.symmetric
+        measured = control.walk_to_targets(
+            config, model, params, sim, targets, planner="measured", measure_side=fine
         )
-        for hold in range(config.horizon + 1):
+        held = measured["omegas"][:, 0]  # the measured planner's omega, held all the walk
+        for hold in range(config.horizon):
             error = hold_then_learned(config, params, sim, plan, targets, held, hold)
             record(f"hold_{hold}", n, error)
+        record(f"hold_{config.horizon}", n, measured["error"])
     return results
 
 
