@@ -5,6 +5,7 @@
 #
 #   benchmarks/gpu_results.sh OUT STAGE...     (from the repository root) stages, in this order:
 #     hexapod        train hexapod --preset paper (runs/hx), evaluate, export, walk_planners.py
+#                    (the run's raw-sigma carry, then reset)
 #     reacher        train reacher --preset paper --no-evaluate (runs/reacher), export
 #     rl-reacher     rl reacher --preset paper --seeds 3 on the reacher export (runs/rl-reacher)
 #     rl-hexapod     rl hexapod --preset paper --seeds 3 on the hexapod export (runs/rl-hexapod)
@@ -71,6 +72,10 @@ for name in "$@"; do
             [ -d runs/hx-export ] || stage hexapod-export 30 $mj export runs/hx --out runs/hx-export
             stage hexapod-walk 60 $py benchmarks/walk_planners.py runs/hx \
                 "$out/hexapod-paper/walk_planners.json" --modes continue restart measured_x2
+            # The same learned planner with the predictor's raw sigma reset at every re-plan.
+            stage hexapod-walk-reset 30 $py benchmarks/walk_planners.py runs/hx \
+                "$out/hexapod-paper/walk_planners_reset.json" --modes continue restart \
+                --sigma reset
         else
             skipped "the training did not finish" hexapod-export hexapod-walk
         fi

@@ -5,8 +5,10 @@ control.walk_to_targets: the learned planner re-planning in the walk's frame (``
 from fresh policies (``restart``), the learned planner corrected by its error on the actual grid
 (``corrected``) and the actual grid's inverse map with omega held (``measured``; ``_x2`` and
 ``_x4``: the actual map measured on a lattice of cells 2 and 4 times smaller), over 20 and 100
-targets, and the true planner (MJX forks) over 20. Writes {mode_targets: median, mean, p90,
-max, targets, seconds} as JSON.
+targets, and the true planner (MJX forks) over 20. The learned and corrected planners start
+each re-plan from the predictor's raw sigma as the run's ``walk_sigma`` says (``--sigma``
+chooses: "reset" or "carry", control.py). Writes {mode_targets: median, mean, p90, max,
+targets, seconds, sigma} as JSON.
 
 Example (the GPU run recorded in results/hexapod-paper/walk_planners.json):
   mjx-affordance train hexapod --preset paper --out runs/hx
@@ -37,8 +39,9 @@ MODES = (
 )
 
 
-def main(run_dir: str, out: str, modes=None, sizes=(20, 100)) -> dict:
+def main(run_dir: str, out: str, modes=None, sizes=(20, 100), sigma=None) -> dict:
     config, experiment, state = pipeline.load_run(run_dir)
+    sigma = sigma or config.walk_sigma
     model, params = experiment.model, state["params"]
     sim = hexapod_sim.HexapodSimulator(config, model.nets.proposer.apply, model.grid)
     outcome = sim.grid_outcomes(params["proposer"], config.horizon)
@@ -55,7 +58,10 @@ def main(run_dir: str, out: str, modes=None, sizes=(20, 100)) -> dict:
             kwargs = dict(kwargs)
             if "fine" in kwargs:
                 kwargs["measure_side"] = kwargs.pop("fine") * (config.grid_side - 1) + 1
-            error = control.walk_to_targets(config, model, params, sim, targets, **kwargs)["error"]
+            walk = control.walk_to_targets(
+                config, model, params, sim, targets, sigma=sigma, **kwargs
+            )
+            error = walk["error"]
             results[f"{name}_{n}"] = {
                 "median": float(np.median(error)),
                 "mean": float(np.mean(error)),
@@ -63,6 +69,7 @@ def main(run_dir: str, out: str, modes=None, sizes=(20, 100)) -> dict:
                 "max": float(np.max(error)),
                 "targets": n,
                 "seconds": time.perf_counter() - start,
+                "sigma": sigma,
             }
             print(name, n, results[f"{name}_{n}"], flush=True)
             with open(out, "w") as f:  # after every planner: a stopped run keeps its rows
@@ -76,5 +83,6 @@ if __name__ == "__main__":
     parser.add_argument("out")
     parser.add_argument("--modes", nargs="+", choices=[m for m, _ in MODES], default=None)
     parser.add_argument("--targets", nargs="+", type=int, default=[20, 100])
+    parser.add_argument("--sigma", choices=control.SIGMAS, default=None)
     args = parser.parse_args()
-    main(args.run_dir, args.out, args.modes, tuple(args.targets))
+    main(args.run_dir, args.out, args.modes, tuple(args.targets), args.sigma)

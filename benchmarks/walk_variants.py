@@ -11,6 +11,8 @@ errors of:
   learned planner alone; K = horizon: ``measured_x2``): whether re-planning through the predictor
   corrects the drift of a held omega or adds to it.
 
+The learned planner starts each re-plan from the predictor's raw sigma as the run's
+``walk_sigma`` says, or ``--sigma`` (control.py; carried through held time points too).
 Writes {variant_targets: {median, mean, targets}} as JSON. The physics is MJX on every device,
 as in walk_planners.py; on a 2-core CPU every variant takes 3-25 s.
 
@@ -26,35 +28,51 @@ from mjx_affordance import platform
 platform.configure()
 
 import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from mjx_affordance import control, grid, hexapod_sim, hexapod_training, pipeline  # noqa: E402
+from mjx_affordance import (  # noqa: E402
+    control,
+    grid,
+    hexapod_sim,
+    hexapod_training,
+    networks,
+    pipeline,
+)
 
 
-def hold_then_learned(config, params, sim, plan, targets, omega, hold: int) -> np.ndarray:
+def hold_then_learned(config, params, sim, plan, targets, omega, hold, step=None) -> np.ndarray:
     """Walk errors [W]: ``omega`` [W, 2] held for ``hold`` time points, then ``plan`` (a batched
-    control.make_planner) for the rest."""
+    control.make_planner) for the rest; ``step`` (a batched control.make_sigma_step) carries
+    the predictor's raw sigma, None resets it at every re-plan."""
     data = sim.start_batch(targets.shape[0])
     start = state = sim.sensors(data)
+    raw_sigma = jnp.full(start.shape, networks.INITIAL_RAW_SIGMA, start.dtype)
     for t in range(config.horizon):
         if t < hold:
             action = sim.policy_actions(params["proposer"], state, omega)
         else:
-            _, action, _ = plan(params, state, start, targets, config.horizon - t)
+            _, action, _ = plan(params, state, start, targets, config.horizon - t, raw_sigma)
+        if step is not None:
+            raw_sigma = step(params, state, start, raw_sigma, action)
         data, state = sim.step(data, action)
     reached = hexapod_training.displacement(state, start)
     return np.linalg.norm(np.asarray(reached) - np.asarray(targets), axis=-1)
 
 
-def main(run_dir: str, out: str, sizes=(20, 100), lattices=(13, 25)) -> dict:
+def main(run_dir: str, out: str, sizes=(20, 100), lattices=(13, 25), sigma=None) -> dict:
     config, experiment, state = pipeline.load_run(run_dir)
     model, params = experiment.model, state["params"]
+    sigma = sigma or config.walk_sigma
     sim = hexapod_sim.HexapodSimulator(config, model.nets.proposer.apply, model.grid)
     outcome = sim.grid_outcomes(params["proposer"], config.horizon)
     fine = 2 * (config.grid_side - 1) + 1  # measured_x2's lattice
     plan = jax.jit(
-        jax.vmap(control.make_planner(config, model, "continue"), in_axes=(None, 0, 0, 0, None))
+        jax.vmap(control.make_planner(config, model, "continue"), in_axes=(None, 0, 0, 0, None, 0))
     )
+    step = None
+    if sigma == "carry":
+        step = jax.jit(jax.vmap(control.make_sigma_step(model), in_axes=(None, 0, 0, 0, 0)))
     key, results = jax.random.key(123), {}
 
     def record(name, n, error):
@@ -76,14 +94,16 @@ def main(run_dir: str, out: str, sizes=(20, 100), lattices=(13, 25)) -> dict:
                 grid=grid.make_control_grid(side, symmetric=model.symmetric), side=side
             )
             for replan in ("continue", "restart"):
-                walk = control.walk_to_targets(config, finer, params, sim, targets, replan=replan)
+                walk = control.walk_to_targets(
+                    config, finer, params, sim, targets, replan=replan, sigma=sigma
+                )
                 record(f"lattice_{side}_{replan}", n, walk["error"])
         measured = control.walk_to_targets(
             config, model, params, sim, targets, planner="measured", measure_side=fine
         )
         held = measured["omegas"][:, 0]  # the measured planner's omega, held all the walk
         for hold in range(config.horizon):
-            error = hold_then_learned(config, params, sim, plan, targets, held, hold)
+            error = hold_then_learned(config, params, sim, plan, targets, held, hold, step)
             record(f"hold_{hold}", n, error)
         record(f"hold_{config.horizon}", n, measured["error"])
     return results
@@ -95,5 +115,6 @@ if __name__ == "__main__":
     parser.add_argument("out")
     parser.add_argument("--targets", nargs="+", type=int, default=[20, 100])
     parser.add_argument("--lattices", nargs="+", type=int, default=[13, 25])
+    parser.add_argument("--sigma", choices=control.SIGMAS, default=None)
     args = parser.parse_args()
-    main(args.run_dir, args.out, tuple(args.targets), tuple(args.lattices))
+    main(args.run_dir, args.out, tuple(args.targets), tuple(args.lattices), args.sigma)

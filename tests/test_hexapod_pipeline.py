@@ -16,6 +16,7 @@ from mjx_affordance import (
     evaluation,
     hexapod_pipeline,
     hexapod_sim,
+    networks,
     pipeline,
 )
 
@@ -154,6 +155,38 @@ def test_walk_replan_modes_and_the_true_planner(full_run):
         walk_to(planner="oracle")
 
 
+def test_walk_carries_the_predictors_raw_sigma(full_run):
+    """sigma="carry" starts each re-plan from the predictor's raw sigma after the executed
+    actions; "reset" from the rest state's."""
+    out, _ = full_run
+    config, experiment, state = pipeline.load_run(out)
+    model, params = experiment.model, state["params"]
+    sim = hexapod_sim.make_simulator(config, model.nets.proposer.apply, model.grid)
+    target = np.array([[0.4, -0.3]], np.float32)
+    base = control.make_planner(config, model)
+
+    def probe(params, state, origin, target, steps_left, raw_sigma=None):  # omega shows sigma
+        _, action, grid = base(params, state, origin, target, steps_left, raw_sigma)
+        return jnp.tanh(raw_sigma[:2]), action, grid
+
+    def omegas(sigma):
+        walk = control.walk_to_targets(config, model, params, sim, target, plan=probe, sigma=sigma)
+        return walk["omegas"][0]
+
+    initial = np.tanh(networks.INITIAL_RAW_SIGMA)
+    np.testing.assert_allclose(omegas("reset"), initial, rtol=1e-6)
+    carried = omegas("carry")
+    np.testing.assert_allclose(carried[0], initial, rtol=1e-6)
+    start = sim.sensors(sim.start_batch(1))[0]
+    raw0 = jnp.full(start.shape, networks.INITIAL_RAW_SIGMA, start.dtype)
+    _, action, _ = base(params, start, start, target[0], config.horizon, raw0)
+    raw1 = control.make_sigma_step(model)(params, start, start, raw0, action)
+    np.testing.assert_allclose(carried[1], np.tanh(raw1[:2]), rtol=1e-5, atol=1e-6)
+    assert np.abs(carried[1:] - initial).max() > 1e-4
+    with pytest.raises(ValueError, match="sigma must be one of"):
+        control.walk_to_targets(config, model, params, sim, target, sigma="keep")
+
+
 def _benchmark(name: str):
     """A script of benchmarks/ as a module."""
     path = pathlib.Path(__file__).parents[1] / "benchmarks" / f"{name}.py"
@@ -217,6 +250,7 @@ def test_velocity_sensors_run_end_to_end(tmp_path):
         ("nll_form", "gauss", "nll_form must be one of"),
         ("test_size", 0, "test_size must be an integer >= 1"),
         ("walk_replan", "jump", "walk_replan must be one of"),
+        ("walk_sigma", "keep", "walk_sigma must be one of"),
         ("sensor_velocity", 1, "sensor_velocity must be a bool"),
     ],
 )

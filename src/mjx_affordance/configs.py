@@ -180,6 +180,7 @@ REACHER_PRESETS["tiny"] = dataclasses.replace(
 NllForm = Literal["standard", "original"]
 SigmaForm = Literal["original", "mean_sigma"]
 WalkReplan = Literal["continue", "restart"]
+WalkSigma = Literal["reset", "carry"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -262,6 +263,12 @@ class HexapodConfig:
     # How the walking controller re-plans (control.py): "continue" the grid policies in the walk's
     # frame, or "restart" fresh policies from the current state every time point.
     walk_replan: WalkReplan = "continue"
+    # The predictor's raw sigma at each re-plan's start (control.py): "reset" to the value every
+    # training unroll starts from at rest (the original's generate), or "carry" it along the walk,
+    # one predictor step per executed time point, as a training unroll carries it to its later
+    # time points. The default is "reset" (runs saved before the field existed load with it);
+    # the paper and quick presets carry.
+    walk_sigma: WalkSigma = "reset"
     coverage_cell: float = 1.0  # side of the plane cells counted by the "unique cells" coverage
     checkpoint_keep: int = 2
 
@@ -309,6 +316,7 @@ class HexapodConfig:
                               ("nll_form", ("standard", "original")),
                               ("sigma_form", ("original", "mean_sigma")),
                               ("walk_replan", ("continue", "restart")),
+                              ("walk_sigma", ("reset", "carry")),
                               ("sim_backend", ("auto", "mjx", "mujoco"))):  # fmt: skip
             if getattr(self, name) not in allowed:
                 raise ValueError(
@@ -331,10 +339,11 @@ class HexapodConfig:
 
 
 HEXAPOD_PRESETS = {
-    "paper": HexapodConfig(sensor_velocity=True),
+    "paper": HexapodConfig(sensor_velocity=True, walk_sigma="carry"),
     # A few minutes on a 2-core CPU.
     "quick": HexapodConfig(
         sensor_velocity=True,
+        walk_sigma="carry",
         random_playouts=400,
         proposer_playouts_per_cycle=100,
         collect_batch=50,  # MJX on a 2-core CPU runs fastest at 20-50 worlds (hexapod_sim)

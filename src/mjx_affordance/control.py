@@ -14,6 +14,15 @@ Re-planning (``replan``):
   proposer sees xy = 0 and the first time points of its gaits), aimed at the displacement still
   wanted.
 
+The predictor's raw sigma (``sigma``): every training unroll starts from rest with the raw
+sigma ``networks.INITIAL_RAW_SIGMA`` and carries it, recurrently, to its later time points. A
+re-plan mid-walk starts from a true mid-walk state:
+
+- ``"reset"``: with the rest state's raw sigma, a pairing the predictor never saw in training
+  (the original's ``generate`` from any state);
+- ``"carry"``: with the raw sigma carried along the walk, one predictor step from each true
+  state with the action executed there, the pairing of a training unroll's later time points.
+
 Planner (``planner``): ``"learned"`` predicts the grid through the predictor (the interface as
 the paper defines it); ``"true"`` simulates every grid policy's continuation in MJX from a copy
 of each world (G worlds per target): the interface's floor with a perfect predictor. Two planners
@@ -41,11 +50,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_affordance import configs, grid, hexapod_sim, hexapod_training
+from mjx_affordance import configs, grid, hexapod_sim, hexapod_training, networks
 from mjx_affordance.envs import hexapod
 
 Replan = configs.WalkReplan
 REPLANS = get_args(configs.WalkReplan)
+Sigma = configs.WalkSigma
+SIGMAS = get_args(configs.WalkSigma)
 Planner = Literal["learned", "true", "measured", "corrected"]
 PLANNERS = get_args(Planner)
 
@@ -55,10 +66,11 @@ def make_planner(
     model: hexapod_training.HexapodModel,
     replan: Replan = "continue",
 ) -> Callable:
-    """A planner ``plan(params, state, origin, target, steps_left) -> (omega, action, grid)``.
+    """A planner ``plan(params, state, origin, target, steps_left, raw_sigma=None) -> (omega,
+    action, grid)``.
 
-    Shapes: state and origin [24], target [2], steps_left [], omega [2], action [36], grid
-    [G, 2].
+    Shapes: state and origin [24], target [2], steps_left [], raw_sigma [24] or None (the rest
+    state's), omega [2], action [36], grid [G, 2].
 
     ``state`` is the true sensor vector (absolute), ``origin`` the walk's start (absolute),
     ``target`` the displacement wanted from the origin (physical units), ``steps_left`` (traced,
@@ -69,20 +81,33 @@ def make_planner(
     if replan not in REPLANS:
         raise ValueError(f"replan must be one of {', '.join(REPLANS)}; got {replan!r}")
 
-    def plan(params, state, origin, target, steps_left):
+    def plan(params, state, origin, target, steps_left, raw_sigma=None):
         if replan == "continue":
             frame, wanted, offset = origin, target, 0.0
         else:
             offset = hexapod_training.displacement(state, origin)
             frame, wanted = state, target - offset
         omega, outcomes = hexapod_training.plan_omega(
-            model, params, state, wanted, steps_left, config.horizon, origin=frame
+            model, params, state, wanted, steps_left, config.horizon, frame, raw_sigma
         )
         relative = hexapod.relative_sensors(state, frame)
         action = model.nets.proposer.apply(params["proposer"], relative, omega)
         return omega, action, outcomes + offset
 
     return plan
+
+
+def make_sigma_step(model: hexapod_training.HexapodModel, replan: Replan = "continue") -> Callable:
+    """``step(params, state, origin, raw_sigma, action) -> raw_sigma``: the predictor's raw sigma
+    after ``action`` from the true ``state`` (in the planner's frame, as ``make_planner``'s), for
+    ``sigma="carry"``. Shapes as make_planner's."""
+
+    def step(params, state, origin, raw_sigma, action):
+        relative = hexapod.relative_sensors(state, origin if replan == "continue" else state)
+        _, raw_sigma = model.nets.predictor.apply(params["predictor"], relative, raw_sigma, action)
+        return raw_sigma
+
+    return step
 
 
 @functools.partial(jax.jit, static_argnames=("side", "symmetric"))
@@ -129,6 +154,7 @@ def walk_to_targets(
     replan: Replan | None = None,
     planner: Planner = "learned",
     measure_side: int | None = None,
+    sigma: Sigma | None = None,
 ) -> dict:
     """Walks one robot per target [W, 2] (displacements from the rest state) for ``horizon``
     time points, re-planning from the true state before each.
@@ -141,6 +167,9 @@ def walk_to_targets(
         module docstring.
       measure_side: the "measured" planner's lattice of omegas (measure_side^2 worlds, the
         grid's value convention); default: the grid's side.
+      sigma: the predictor's raw sigma at each re-plan of the "learned" and "corrected" planners,
+        "reset" or "carry" (module docstring); default ``config.walk_sigma``. With ``plan``
+        given, "carry" carries it in ``replan``'s frame.
 
     Returns:
       {"reached": [W, 2] final displacements, "error": [W] distances to the targets,
@@ -153,14 +182,20 @@ def walk_to_targets(
             f"measure_side is for the measured planner, an integer >= 2; got {measure_side!r} "
             f"with planner {planner!r}"
         )
+    sigma = sigma or config.walk_sigma
+    if sigma not in SIGMAS:
+        raise ValueError(f"sigma must be one of {', '.join(SIGMAS)}; got {sigma!r}")
     if planner in ("true", "measured", "corrected"):
         replan = "continue"
-    plan = plan or make_planner(config, model, replan or config.walk_replan)
-    plan_all = jax.jit(jax.vmap(plan, in_axes=(None, 0, 0, 0, None)))
+    replan = replan or config.walk_replan
+    plan = plan or make_planner(config, model, replan)
+    plan_all = jax.jit(jax.vmap(plan, in_axes=(None, 0, 0, 0, None, 0)))
+    sigma_all = jax.jit(jax.vmap(make_sigma_step(model, replan), in_axes=(None, 0, 0, 0, 0)))
     n = targets.shape[0]
     data = sim.start_batch(n)
     start = sim.sensors(data)
     state = start
+    raw_sigma = jnp.full(start.shape, networks.INITIAL_RAW_SIGMA, start.dtype)
     side = model.side if measure_side is None else measure_side  # of the grid that is inverted
     invert = lambda grids: invert_grids(grids, targets, side, model.symmetric)
     if planner == "corrected" or (planner == "measured" and measure_side is None):
@@ -180,12 +215,14 @@ def walk_to_targets(
                 omega = invert(jnp.broadcast_to(actual, (n, *actual.shape)))
             action = sim.policy_actions(params["proposer"], state, omega)
         else:
-            omega, action, predicted = plan_all(params, state, start, targets, left)
+            omega, action, predicted = plan_all(params, state, start, targets, left, raw_sigma)
             if planner == "corrected":
                 if t == 0:  # every world is at rest: its predicted grid is the one from rest
                     correction = actual - predicted[0]
                 omega = invert(predicted + correction * (left / config.horizon))
                 action = sim.policy_actions(params["proposer"], state, omega)
+            if sigma == "carry":
+                raw_sigma = sigma_all(params, state, start, raw_sigma, action)
         data, state = sim.step(data, action)
         path.append(np.asarray(hexapod_training.displacement(state, start)))
         omegas.append(np.asarray(omega))

@@ -113,7 +113,7 @@ def predict_rollout(
     return means, raw_sigmas
 
 
-def _imagine_one(model: HexapodModel, params: dict, start, omega, horizon: int):
+def _imagine_one(model: HexapodModel, params: dict, start, raw_sigma, omega, horizon: int):
     """One grid point's closed-loop imagined rollout: [T, 36], [T, 24], [T, 24]."""
 
     def step(carry, _):
@@ -122,13 +122,16 @@ def _imagine_one(model: HexapodModel, params: dict, start, omega, horizon: int):
         state, raw_sigma = model.nets.predictor.apply(params["predictor"], state, raw_sigma, action)
         return (state, raw_sigma), (action, state, raw_sigma)
 
-    carry = (start, jnp.full_like(start, networks.INITIAL_RAW_SIGMA))
-    _, outputs = jax.lax.scan(step, carry, None, length=horizon)
+    _, outputs = jax.lax.scan(step, (start, raw_sigma), None, length=horizon)
     return outputs
 
 
 def imagine_grid(
-    model: HexapodModel, params: dict, start: jax.Array, horizon: int
+    model: HexapodModel,
+    params: dict,
+    start: jax.Array,
+    horizon: int,
+    raw_sigma: jax.Array | None = None,
 ) -> tuple[jax.Array, jax.Array, jax.Array]:
     """Every grid point's imagined policy from ONE start (the original's ``generate``).
 
@@ -142,12 +145,16 @@ def imagine_grid(
       start: [24] the plan's start, relative to itself (xy = 0) or, for a policy continued
         mid-walk, to the walk's start.
       horizon: T, time points (static).
+      raw_sigma: [24] the predictor's raw sigma at ``start``; default
+        ``networks.INITIAL_RAW_SIGMA``, where every training unroll starts (the rest state).
 
     Returns:
       (actions [G, T, 36], means [G, T, 24], raw_sigmas [G, T, 24]).
     """
-    return jax.vmap(_imagine_one, in_axes=(None, None, None, 0, None))(
-        model, params, start, model.grid, horizon
+    if raw_sigma is None:
+        raw_sigma = jnp.full_like(start, networks.INITIAL_RAW_SIGMA)
+    return jax.vmap(_imagine_one, in_axes=(None, None, None, None, 0, None))(
+        model, params, start, raw_sigma, model.grid, horizon
     )
 
 
@@ -458,6 +465,7 @@ def plan_omega(
     steps_left,
     horizon: int | None = None,
     origin: jax.Array | None = None,
+    raw_sigma: jax.Array | None = None,
 ) -> tuple[jax.Array, jax.Array]:
     """The control point whose imagined outcome reaches a target displacement (the affordance).
 
@@ -480,6 +488,7 @@ def plan_omega(
       horizon: if given (static, >= steps_left), the grid is imagined over ``horizon`` time points
         and read at ``steps_left``, which may then be traced: one program for every steps_left.
       origin: [24] None, or the state the frame and the target are measured from.
+      raw_sigma: [24] the predictor's raw sigma at ``state`` (:func:`imagine_grid`).
 
     Returns:
       (omega [2], predicted_grid [G, 2] the grid's imagined displacements after steps_left, from
@@ -487,7 +496,8 @@ def plan_omega(
     """
     origin = state if origin is None else origin
     state = hexapod.relative_sensors(state, origin)
-    _, means, _ = imagine_grid(model, params, state, steps_left if horizon is None else horizon)
+    steps = steps_left if horizon is None else horizon
+    _, means, _ = imagine_grid(model, params, state, steps, raw_sigma)
     zero = hexapod.relative_sensors(origin, origin)
     predicted = displacement(jnp.take(means, steps_left - 1, axis=1), zero)
     omega = grid.omega_for_target(predicted, target, model.side, symmetric=model.symmetric)
