@@ -236,7 +236,8 @@ class HexapodConfig:
     nll_form: NllForm = "standard"
     # The probability that an unroll starts mid-playout, from the recorded state after a random
     # time point (hexapod_training.predictor_loss): the starts of a walk's re-plans, which read the
-    # true state mid-walk. 0: every unroll starts at rest.
+    # true state mid-walk. 0: every unroll starts at rest. A mid start resets the raw sigma, the
+    # pairing of walk_sigma = "reset"; with "carry" a re-plan's raw sigma is a later time point's.
     predictor_mid_starts: float = 0.0
     predictor_epochs_first: int = 100  # cycle 0, from scratch (original: 30-100, "a few hundred")
     predictor_epochs: int = 20  # later cycles (original: "~10 near convergence")

@@ -176,10 +176,10 @@ def predictor_loss(
     Unlike the original, which started after the first random action, an unroll starts from the
     playout's start (the rest state the proposer plans from) and covers all T time points.
     With ``mid_starts`` = f > 0, each playout's unroll starts instead, with probability f, from
-    its recorded state after a random time point k in 1..T-1 (raw sigma reset, as every plan
-    starts) and covers the T - k time points after it: the starts of a walk's re-plans
-    (control.py), which read the true state mid-walk. Playout b uses the noise key
-    ``jax.random.split(key, B)[b]`` (with mid starts, of the key's third split).
+    its recorded state after a random time point k in 1..T-1 (raw sigma reset, as a re-plan
+    starts with ``walk_sigma = "reset"``) and covers the T - k time points after it: the starts
+    of a walk's re-plans (control.py), which read the true state mid-walk. Playout b uses the
+    noise key ``jax.random.split(key, B)[b]`` (with mid starts, of the key's third split).
 
     Args:
       model: the run's networks.
