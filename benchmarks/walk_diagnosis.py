@@ -1,7 +1,8 @@
 """Where a hexapod walk's error comes from: the learned planner's grids against the true ones.
 
 Walks a trained run to random reachable targets (the true outcome grid at random omegas, key 123,
-the draw of benchmarks/walk_planners.py) with the learned planner (``continue``). Before each time
+the draw of benchmarks/walk_planners.py) with the learned planner (``continue``; the predictor's
+raw sigma as the run's ``walk_sigma`` says, or ``--sigma``, control.py). Before each time
 point it also simulates every grid policy's continuation from a copy of each world (G worlds per
 target; control.py's ``true`` planner) for the time points left and for one, and prints, as
 medians over the targets:
@@ -43,37 +44,49 @@ from mjx_affordance import platform
 platform.configure()
 
 import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from mjx_affordance import control, grid, hexapod_sim, hexapod_training, pipeline  # noqa: E402
+from mjx_affordance import (  # noqa: E402
+    control,
+    grid,
+    hexapod_sim,
+    hexapod_training,
+    networks,
+    pipeline,
+)
 from mjx_affordance.envs import hexapod  # noqa: E402
 
 COLUMNS = ("dist", "err_left", "err_1", "err_exec", "step_true", "step_pred", "outside_true",
            "outside_pred", "edge")  # fmt: skip
 
 
-def main(run_dir: str, out: str, n: int = 20) -> list[dict]:
+def main(run_dir: str, out: str, n: int = 20, sigma=None) -> list[dict]:
     config, experiment, state = pipeline.load_run(run_dir)
     model, params = experiment.model, state["params"]
+    sigma = sigma or config.walk_sigma
     sim = hexapod_sim.make_simulator(config, model.nets.proposer.apply, model.grid)
     outcome = sim.grid_outcomes(params["proposer"], config.horizon)["displacement"]
     key = jax.random.fold_in(jax.random.key(123), n)
     targets = control.random_grid_targets(key, outcome, n, config)
-    plan = jax.jit(jax.vmap(control.make_planner(config, model), in_axes=(None, 0, 0, 0, None)))
+    plan = jax.jit(jax.vmap(control.make_planner(config, model), in_axes=(None, 0, 0, 0, None, 0)))
+    sigma_step = jax.jit(jax.vmap(control.make_sigma_step(model), in_axes=(None, 0, 0, 0, 0)))
     side, symmetric = model.side, model.symmetric
     interpolate = jax.jit(
         jax.vmap(lambda o, w: grid.bilinear_outcome(o, w, side, symmetric=symmetric))
     )
 
     @jax.jit
-    def one_step_grids(states, origins):  # the imagined grids after one time point [n, G, 2]
-        def one(state, origin):
+    def one_step_grids(
+        states, origins, raw_sigmas
+    ):  # imagined grids after one time point [n, G, 2]
+        def one(state, origin, raw_sigma):
             relative = hexapod.relative_sensors(state, origin)
-            _, means, _ = hexapod_training.imagine_grid(model, params, relative, 1)
+            _, means, _ = hexapod_training.imagine_grid(model, params, relative, 1, raw_sigma)
             zero = hexapod.relative_sensors(origin, origin)
             return hexapod_training.displacement(means[:, 0], zero)
 
-        return jax.vmap(one)(states, origins)
+        return jax.vmap(one)(states, origins, raw_sigmas)
 
     def gap(grids):  # distance from each target to its grid's surface [n]
         omegas = control.invert_grids(grids, targets, side, symmetric)
@@ -82,13 +95,16 @@ def main(run_dir: str, out: str, n: int = 20) -> list[dict]:
     data = sim.start_batch(n)
     start = sim.sensors(data)
     states, rows = start, []
+    raw_sigmas = jnp.full(start.shape, networks.INITIAL_RAW_SIGMA, start.dtype)
     median = lambda x: float(np.median(x))
     distance = lambda a, b: np.linalg.norm(np.asarray(a) - np.asarray(b), axis=-1)
     print(("time point", *COLUMNS))
     for t in range(config.horizon):
         left = config.horizon - t
-        omega, action, predicted = plan(params, states, start, targets, left)
-        predicted_1 = one_step_grids(states, start)
+        omega, action, predicted = plan(params, states, start, targets, left, raw_sigmas)
+        predicted_1 = one_step_grids(states, start, raw_sigmas)
+        if sigma == "carry":
+            raw_sigmas = sigma_step(params, states, start, raw_sigmas, action)
         true_left = control.true_grids(model, params, sim, data, left)
         true_1 = true_left if left == 1 else control.true_grids(model, params, sim, data, 1)
         position = np.asarray(hexapod_training.displacement(states, start))
@@ -123,8 +139,8 @@ def main(run_dir: str, out: str, n: int = 20) -> list[dict]:
     for kind, errors in one_step.items():
         print(kind, [round(e, 3) for e in errors])
     result = {
-        "targets": n, "rows": rows, "final_median": median(final), "sensitivity": sensitivity,
-        "velocity_sensitivity": velocity, "one_step_errors": one_step,
+        "targets": n, "sigma": sigma, "rows": rows, "final_median": median(final),
+        "sensitivity": sensitivity, "velocity_sensitivity": velocity, "one_step_errors": one_step,
     }  # fmt: skip
     with open(out, "w") as f:
         json.dump(result, f, indent=2)
@@ -229,5 +245,6 @@ if __name__ == "__main__":
     parser.add_argument("run_dir")
     parser.add_argument("out")
     parser.add_argument("--targets", type=int, default=20)
+    parser.add_argument("--sigma", choices=control.SIGMAS, default=None)
     args = parser.parse_args()
-    main(args.run_dir, args.out, args.targets)
+    main(args.run_dir, args.out, args.targets, args.sigma)
