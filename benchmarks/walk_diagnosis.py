@@ -77,9 +77,9 @@ def main(run_dir: str, out: str, n: int = 20, sigma=None) -> list[dict]:
     )
 
     @jax.jit
-    def one_step_grids(
-        states, origins, raw_sigmas
-    ):  # imagined grids after one time point [n, G, 2]
+    def one_step_grids(states, origins, raw_sigmas):
+        """The imagined grids after one time point [n, G, 2]."""
+
         def one(state, origin, raw_sigma):
             relative = hexapod.relative_sensors(state, origin)
             _, means, _ = hexapod_training.imagine_grid(model, params, relative, 1, raw_sigma)
@@ -95,7 +95,7 @@ def main(run_dir: str, out: str, n: int = 20, sigma=None) -> list[dict]:
     data = sim.start_batch(n)
     start = sim.sensors(data)
     states, rows = start, []
-    raw_sigmas = jnp.full(start.shape, networks.INITIAL_RAW_SIGMA, start.dtype)
+    raw_sigmas = jnp.full_like(start, networks.INITIAL_RAW_SIGMA)
     median = lambda x: float(np.median(x))
     distance = lambda a, b: np.linalg.norm(np.asarray(a) - np.asarray(b), axis=-1)
     print(("time point", *COLUMNS))

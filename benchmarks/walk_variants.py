@@ -47,7 +47,7 @@ def hold_then_learned(config, params, sim, plan, targets, omega, hold, step=None
     the predictor's raw sigma, None resets it at every re-plan."""
     data = sim.start_batch(targets.shape[0])
     start = state = sim.sensors(data)
-    raw_sigma = jnp.full(start.shape, networks.INITIAL_RAW_SIGMA, start.dtype)
+    raw_sigma = jnp.full_like(start, networks.INITIAL_RAW_SIGMA)
     for t in range(config.horizon):
         if t < hold:
             action = sim.policy_actions(params["proposer"], state, omega)

@@ -178,7 +178,7 @@ def test_walk_carries_the_predictors_raw_sigma(full_run):
     carried = omegas("carry")
     np.testing.assert_allclose(carried[0], initial, rtol=1e-6)
     start = sim.sensors(sim.start_batch(1))[0]
-    raw0 = jnp.full(start.shape, networks.INITIAL_RAW_SIGMA, start.dtype)
+    raw0 = jnp.full_like(start, networks.INITIAL_RAW_SIGMA)
     _, action, _ = base(params, start, start, target[0], config.horizon, raw0)
     raw1 = control.make_sigma_step(model)(params, start, start, raw0, action)
     np.testing.assert_allclose(carried[1], np.tanh(raw1[:2]), rtol=1e-5, atol=1e-6)

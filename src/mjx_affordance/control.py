@@ -82,11 +82,9 @@ def make_planner(
         raise ValueError(f"replan must be one of {', '.join(REPLANS)}; got {replan!r}")
 
     def plan(params, state, origin, target, steps_left, raw_sigma=None):
-        if replan == "continue":
-            frame, wanted, offset = origin, target, 0.0
-        else:
-            offset = hexapod_training.displacement(state, origin)
-            frame, wanted = state, target - offset
+        frame = _frame(replan, state, origin)
+        offset = 0.0 if replan == "continue" else hexapod_training.displacement(state, origin)
+        wanted = target - offset
         omega, outcomes = hexapod_training.plan_omega(
             model, params, state, wanted, steps_left, config.horizon, frame, raw_sigma
         )
@@ -97,13 +95,19 @@ def make_planner(
     return plan
 
 
+def _frame(replan: Replan, state: jax.Array, origin: jax.Array) -> jax.Array:
+    """The state a re-plan's networks see positions from: the walk's start (``continue``) or
+    the current state (``restart``)."""
+    return origin if replan == "continue" else state
+
+
 def make_sigma_step(model: hexapod_training.HexapodModel, replan: Replan = "continue") -> Callable:
     """``step(params, state, origin, raw_sigma, action) -> raw_sigma``: the predictor's raw sigma
     after ``action`` from the true ``state`` (in the planner's frame, as ``make_planner``'s), for
     ``sigma="carry"``. Shapes as make_planner's."""
 
     def step(params, state, origin, raw_sigma, action):
-        relative = hexapod.relative_sensors(state, origin if replan == "continue" else state)
+        relative = hexapod.relative_sensors(state, _frame(replan, state, origin))
         _, raw_sigma = model.nets.predictor.apply(params["predictor"], relative, raw_sigma, action)
         return raw_sigma
 
@@ -195,7 +199,7 @@ def walk_to_targets(
     data = sim.start_batch(n)
     start = sim.sensors(data)
     state = start
-    raw_sigma = jnp.full(start.shape, networks.INITIAL_RAW_SIGMA, start.dtype)
+    raw_sigma = jnp.full_like(start, networks.INITIAL_RAW_SIGMA)
     side = model.side if measure_side is None else measure_side  # of the grid that is inverted
     invert = lambda grids: invert_grids(grids, targets, side, model.symmetric)
     if planner == "corrected" or (planner == "measured" and measure_side is None):
