@@ -13,7 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_affordance import cli, rl, rl_envs, rl_results
+from mjx_affordance import cli, control, networks, rl, rl_envs, rl_results
 from mjx_affordance.envs import hexapod_constants as HC
 from mjx_affordance.envs import reacher_constants as RC
 
@@ -114,6 +114,36 @@ def test_hexapod_env_with_velocity_states(hexapod_setup):
                                   jnp.full((env.action_size,), 0.5))  # fmt: skip
         assert state.obs.shape == (env.observation_size,) and np.isfinite(state.obs).all()
         assert np.abs(np.asarray(state.obs)[6 + 24 : 6 + 30]).max() > 0  # the body moves
+
+
+def test_hexapod_predicted_grid_carries_the_raw_sigma(hexapod_setup):
+    # The observed grid imagines from the raw sigma the run's walk_sigma says (control.py): with
+    # "carry", one predictor step per time point from the true state and the executed action.
+    _, proposer, task, _ = hexapod_setup
+    assert proposer.sigma == "carry"  # the tiny preset's walk_sigma
+    action = jnp.full((2,), 0.5)
+    states = {}
+    for sigma in ("carry", "reset"):
+        env = rl_envs.HexapodGoalEnv(
+            "affordance", task.physics, proposer=proposer._replace(sigma=sigma), observe_grid=True
+        )
+        first = jax.jit(env.reset)(jax.random.PRNGKey(0))
+        states[sigma] = jax.jit(env.step)(first, action)
+        assert states[sigma].obs.shape == (env.observation_size,)
+    carried, reset = (states[s].pipeline_state.raw_sigma for s in ("carry", "reset"))
+    np.testing.assert_array_equal(reset, np.full(24, networks.INITIAL_RAW_SIGMA))
+    sensors = env._sensors(first.pipeline_state.physics)
+    coefficients = env._coefficients(env._relative(first.pipeline_state), action)
+    expected = control.make_sigma_step(proposer.model)(
+        proposer.params, sensors, env._origin, reset, coefficients
+    )
+    np.testing.assert_allclose(carried, expected, rtol=1e-5, atol=1e-6)
+    assert np.abs(np.asarray(carried) - np.asarray(reset)).max() > 1e-3
+    grid_size = 2 * proposer.model.grid.shape[0]
+    grids = {s: np.asarray(states[s].obs[-grid_size:]) for s in states}
+    assert not np.allclose(grids["carry"], grids["reset"])  # the grid reads the raw sigma
+    # The first observation (at rest) is the same either way.
+    np.testing.assert_array_equal(first.pipeline_state.raw_sigma, reset)
 
 
 def test_fresh_reset_wrapper_starts_new_tasks(hexapod_setup):

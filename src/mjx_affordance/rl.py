@@ -229,8 +229,10 @@ def needs_proposer(config: RLConfig) -> bool:
 
 
 def _proposer(robot: str, algorithm_config, experiment_model, params) -> rl_envs.Proposer:
-    horizon = algorithm_config.horizon if robot == "hexapod" else 1
-    return rl_envs.Proposer(experiment_model, params, horizon)
+    if robot == "reacher":
+        return rl_envs.Proposer(experiment_model, params)
+    horizon, sigma = algorithm_config.horizon, algorithm_config.walk_sigma
+    return rl_envs.Proposer(experiment_model, params, horizon, sigma)
 
 
 def untrained_proposer(

@@ -26,7 +26,8 @@ and the 24 sensors relative to the start; 30 if the proposer's states hold veloc
 minus that, the fraction of the episode left; the reacher adds its depth image
 (``observe_image``). ``observe_grid`` adds the predictor's outcome grid of the proposer (the
 paper's "awareness of its capabilities"): the reacher's predicted grid tips of the episode's
-scene, the hexapod's imagined grid displacements from its current state.
+scene, the hexapod's imagined grid displacements from its current state (from the raw sigma its
+run's ``walk_sigma`` says, as control.py's walk).
 
 Per-env metrics (brax sums them over an episode): ``success`` and ``final_distance`` are set at the
 episode's last step only, so their episode sums are the final success and distance.
@@ -41,7 +42,7 @@ from brax.envs import base as brax_base
 from brax.envs.wrappers import training as brax_training
 from flax import struct
 
-from mjx_affordance import grid, hexapod_training, rl_physics, training
+from mjx_affordance import control, grid, hexapod_training, networks, rl_physics, training
 from mjx_affordance.envs import hexapod, reacher
 from mjx_affordance.envs import hexapod_constants as HC
 from mjx_affordance.envs import reacher_constants as RC
@@ -57,12 +58,14 @@ class Proposer(NamedTuple):
     """A trained (or initialised) proposer: its robot's model and parameters.
 
     ``horizon`` is the hexapod's training horizon (time points the predicted grid looks ahead);
-    the reacher's is 1 (one action).
+    the reacher's is 1 (one action). ``sigma`` is the hexapod run's ``walk_sigma``: the raw sigma
+    its predicted grid imagines from mid-episode (control.py), "reset" or "carry".
     """
 
     model: training.ReacherModel | hexapod_training.HexapodModel
     params: dict
     horizon: int = 1
+    sigma: str = "reset"
 
 
 def _check(action_space: str, proposer: Proposer | None, observe_grid: bool) -> None:
@@ -285,6 +288,9 @@ class HexapodTask:
       goal: [2] the goal displacement from the start (physical units).
       distance: [] the body's distance to the goal now.
       t: [] int32 time points done.
+      raw_sigma: [24] (or [30]) the predictor's raw sigma the predicted grid imagines from: the
+        rest state's, or with the proposer's ``sigma`` "carry" (and ``observe_grid``) stepped
+        once per time point from the true state with the coefficients executed there.
     """
 
     physics: object
@@ -292,6 +298,7 @@ class HexapodTask:
     goal: jax.Array
     distance: jax.Array
     t: jax.Array
+    raw_sigma: jax.Array
 
 
 class HexapodGoalEnv(brax_base.Env):
@@ -358,6 +365,7 @@ class HexapodGoalEnv(brax_base.Env):
         task = HexapodTask(
             physics=self.physics.start, origin=self._origin, goal=goal,
             distance=jnp.linalg.norm(goal), t=jnp.zeros((), jnp.int32),
+            raw_sigma=jnp.full_like(self._origin, networks.INITIAL_RAW_SIGMA),
         )  # fmt: skip
         return _start_state(task, self._obs(task))
 
@@ -370,7 +378,7 @@ class HexapodGoalEnv(brax_base.Env):
         horizon = self.proposer.horizon
         steps_left = jnp.clip(self.episode_length - task.t, 1, horizon)
         _, means, _ = hexapod_training.imagine_grid(
-            self.proposer.model, self.proposer.params, relative, horizon
+            self.proposer.model, self.proposer.params, relative, horizon, task.raw_sigma
         )
         final = jnp.take(means, steps_left - 1, axis=1)  # [G, 24]
         return (final[:, :2] / HC.POSITION_SCALE).reshape(-1)
@@ -384,20 +392,32 @@ class HexapodGoalEnv(brax_base.Env):
             parts.append(self._predicted_grid(task, relative))
         return jnp.concatenate(parts)
 
-    def _coefficients(self, task: HexapodTask, action: jax.Array) -> jax.Array:
+    def _coefficients(self, relative: jax.Array, action: jax.Array) -> jax.Array:
         action = jnp.clip(action, -1.0, 1.0)
         if self.action_space == "raw":
             return self.raw_action_scale * action
         params = self.proposer.params["proposer"]
-        return self.proposer.model.nets.proposer.apply(params, self._relative(task), action)
+        return self.proposer.model.nets.proposer.apply(params, relative, action)
+
+    def _carried_sigma(self, task: HexapodTask, coefficients: jax.Array) -> jax.Array:
+        """The raw sigma after ``coefficients`` from the task's true state (HexapodTask)."""
+        if not (self.observe_grid and self.proposer.sigma == "carry"):
+            return task.raw_sigma
+        step = control.make_sigma_step(self.proposer.model)
+        sensors = self._sensors(task.physics)
+        return step(self.proposer.params, sensors, task.origin, task.raw_sigma, coefficients)
 
     def step(self, state: brax_base.State, action: jax.Array) -> brax_base.State:
         task = state.pipeline_state
-        physics = self.physics.step(task.physics, self._coefficients(task, action))
+        coefficients = self._coefficients(self._relative(task), action)
+        physics = self.physics.step(task.physics, coefficients)
         displacement = self.physics.qpos(physics)[:2] - self._start_xy
         distance = jnp.linalg.norm(task.goal - displacement)
         reward = task.distance - distance
-        task = task.replace(physics=physics, distance=distance, t=task.t + 1)
+        task = task.replace(
+            physics=physics, distance=distance, t=task.t + 1,
+            raw_sigma=self._carried_sigma(task, coefficients),
+        )  # fmt: skip
         done = (task.t >= self.episode_length).astype(jnp.float32)
         return state.replace(
             pipeline_state=task, obs=self._obs(task), reward=reward, done=done,
