@@ -69,8 +69,7 @@ def main(run_dir: str, out: str, n: int = 20, sigma=None) -> list[dict]:
     outcome = sim.grid_outcomes(params["proposer"], config.horizon)["displacement"]
     key = jax.random.fold_in(jax.random.key(123), n)
     targets = control.random_grid_targets(key, outcome, n, config)
-    plan = jax.jit(jax.vmap(control.make_planner(config, model), in_axes=(None, 0, 0, 0, None, 0)))
-    sigma_step = jax.jit(jax.vmap(control.make_sigma_step(model), in_axes=(None, 0, 0, 0, 0)))
+    plan, carry = control.batched_planner(config, model, sigma=sigma)
     side, symmetric = model.side, model.symmetric
     interpolate = jax.jit(
         jax.vmap(lambda o, w: grid.bilinear_outcome(o, w, side, symmetric=symmetric))
@@ -103,8 +102,7 @@ def main(run_dir: str, out: str, n: int = 20, sigma=None) -> list[dict]:
         left = config.horizon - t
         omega, action, predicted = plan(params, states, start, targets, left, raw_sigmas)
         predicted_1 = one_step_grids(states, start, raw_sigmas)
-        if sigma == "carry":
-            raw_sigmas = sigma_step(params, states, start, raw_sigmas, action)
+        raw_sigmas = carry(params, states, start, raw_sigmas, action)
         true_left = control.true_grids(model, params, sim, data, left)
         true_1 = true_left if left == 1 else control.true_grids(model, params, sim, data, 1)
         position = np.asarray(hexapod_training.displacement(states, start))

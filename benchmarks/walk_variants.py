@@ -41,10 +41,9 @@ from mjx_affordance import (  # noqa: E402
 )
 
 
-def hold_then_learned(config, params, sim, plan, targets, omega, hold, step=None) -> np.ndarray:
-    """Walk errors [W]: ``omega`` [W, 2] held for ``hold`` time points, then ``plan`` (a batched
-    control.make_planner) for the rest; ``step`` (a batched control.make_sigma_step) carries
-    the predictor's raw sigma, None resets it at every re-plan."""
+def hold_then_learned(config, params, sim, plan, carry, targets, omega, hold) -> np.ndarray:
+    """Walk errors [W]: ``omega`` [W, 2] held for ``hold`` time points, then ``plan`` for the
+    rest; ``plan`` and ``carry`` (the predictor's raw sigma) from control.batched_planner."""
     data = sim.start_batch(targets.shape[0])
     start = state = sim.sensors(data)
     raw_sigma = jnp.full_like(start, networks.INITIAL_RAW_SIGMA)
@@ -53,8 +52,7 @@ def hold_then_learned(config, params, sim, plan, targets, omega, hold, step=None
             action = sim.policy_actions(params["proposer"], state, omega)
         else:
             _, action, _ = plan(params, state, start, targets, config.horizon - t, raw_sigma)
-        if step is not None:
-            raw_sigma = step(params, state, start, raw_sigma, action)
+        raw_sigma = carry(params, state, start, raw_sigma, action)
         data, state = sim.step(data, action)
     reached = hexapod_training.displacement(state, start)
     return np.linalg.norm(np.asarray(reached) - np.asarray(targets), axis=-1)
@@ -67,12 +65,7 @@ def main(run_dir: str, out: str, sizes=(20, 100), lattices=(13, 25), sigma=None)
     sim = hexapod_sim.HexapodSimulator(config, model.nets.proposer.apply, model.grid)
     outcome = sim.grid_outcomes(params["proposer"], config.horizon)
     fine = 2 * (config.grid_side - 1) + 1  # measured_x2's lattice
-    plan = jax.jit(
-        jax.vmap(control.make_planner(config, model, "continue"), in_axes=(None, 0, 0, 0, None, 0))
-    )
-    step = None
-    if sigma == "carry":
-        step = jax.jit(jax.vmap(control.make_sigma_step(model), in_axes=(None, 0, 0, 0, 0)))
+    plan, carry = control.batched_planner(config, model, "continue", sigma)
     key, results = jax.random.key(123), {}
 
     def record(name, n, error):
@@ -103,7 +96,7 @@ def main(run_dir: str, out: str, sizes=(20, 100), lattices=(13, 25), sigma=None)
         )
         held = measured["omegas"][:, 0]  # the measured planner's omega, held all the walk
         for hold in range(config.horizon):
-            error = hold_then_learned(config, params, sim, plan, targets, held, hold, step)
+            error = hold_then_learned(config, params, sim, plan, carry, targets, held, hold)
             record(f"hold_{hold}", n, error)
         record(f"hold_{config.horizon}", n, measured["error"])
     return results

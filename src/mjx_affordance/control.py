@@ -114,6 +114,27 @@ def make_sigma_step(model: hexapod_training.HexapodModel, replan: Replan = "cont
     return step
 
 
+def batched_planner(
+    config: configs.HexapodConfig,
+    model: hexapod_training.HexapodModel,
+    replan: Replan = "continue",
+    sigma: Sigma = "reset",
+    plan: Callable | None = None,
+) -> tuple[Callable, Callable]:
+    """``(plan, carry)`` jitted over worlds: ``plan(params, states, origins, targets, steps_left,
+    raw_sigmas)`` as make_planner's (``plan``, default one for ``replan``), and ``carry(params,
+    states, origins, raw_sigmas, actions) -> raw_sigmas``, make_sigma_step's for ``sigma`` "carry"
+    and the raw sigmas unchanged for "reset". ``params`` and ``steps_left`` are shared."""
+    if sigma not in SIGMAS:
+        raise ValueError(f"sigma must be one of {', '.join(SIGMAS)}; got {sigma!r}")
+    plan = plan or make_planner(config, model, replan)
+    plan_all = jax.jit(jax.vmap(plan, in_axes=(None, 0, 0, 0, None, 0)))
+    if sigma == "reset":
+        return plan_all, lambda params, states, origins, raw_sigmas, actions: raw_sigmas
+    step = make_sigma_step(model, replan)
+    return plan_all, jax.jit(jax.vmap(step, in_axes=(None, 0, 0, 0, 0)))
+
+
 @functools.partial(jax.jit, static_argnames=("side", "symmetric"))
 def invert_grids(outcomes: jax.Array, targets: jax.Array, side: int, symmetric: bool):
     """grid.omega_for_target per world: grids [W, G, 2], targets [W, 2] -> omegas [W, 2]."""
@@ -186,15 +207,11 @@ def walk_to_targets(
             f"measure_side is for the measured planner, an integer >= 2; got {measure_side!r} "
             f"with planner {planner!r}"
         )
-    sigma = sigma or config.walk_sigma
-    if sigma not in SIGMAS:
-        raise ValueError(f"sigma must be one of {', '.join(SIGMAS)}; got {sigma!r}")
     if planner in ("true", "measured", "corrected"):
         replan = "continue"
     replan = replan or config.walk_replan
-    plan = plan or make_planner(config, model, replan)
-    plan_all = jax.jit(jax.vmap(plan, in_axes=(None, 0, 0, 0, None, 0)))
-    sigma_all = jax.jit(jax.vmap(make_sigma_step(model, replan), in_axes=(None, 0, 0, 0, 0)))
+    sigma = sigma or config.walk_sigma
+    plan_all, carry = batched_planner(config, model, replan, sigma, plan)
     n = targets.shape[0]
     data = sim.start_batch(n)
     start = sim.sensors(data)
@@ -225,8 +242,7 @@ def walk_to_targets(
                     correction = actual - predicted[0]
                 omega = invert(predicted + correction * (left / config.horizon))
                 action = sim.policy_actions(params["proposer"], state, omega)
-            if sigma == "carry":
-                raw_sigma = sigma_all(params, state, start, raw_sigma, action)
+            raw_sigma = carry(params, state, start, raw_sigma, action)
         data, state = sim.step(data, action)
         path.append(np.asarray(hexapod_training.displacement(state, start)))
         omegas.append(np.asarray(omega))
