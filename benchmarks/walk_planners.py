@@ -3,12 +3,13 @@
 Walks the run to random reachable targets (the true outcome grid at random omegas, key 123) with
 control.walk_to_targets: the learned planner re-planning in the walk's frame (``continue``) or
 from fresh policies (``restart``), the learned planner corrected by its error on the actual grid
-(``corrected``) and the actual grid's inverse map with omega held (``measured``; ``_x2`` and
-``_x4``: the actual map measured on a lattice of cells 2 and 4 times smaller), over 20 and 100
-targets, and the true planner (MJX forks) over 20. The learned and corrected planners start
-each re-plan from the predictor's raw sigma as the run's ``walk_sigma`` says (``--sigma``
-chooses: "reset" or "carry", control.py). Writes {mode_targets: median, mean, p90, max,
-targets, seconds, sigma} as JSON.
+(``corrected``), the actual grid's inverse map with omega held (``measured``; ``_x2`` and
+``_x4``: the actual map measured on a lattice of cells 2 and 4 times smaller),
+``measured_x2``'s omega held for all time points but the last, which the learned planner
+re-plans (``measured_then_learned_x2``), over 20 and 100 targets, and the true planner (MJX
+forks) over 20. The planners that use the predictor start each re-plan from its raw sigma as
+the run's ``walk_sigma`` says (``--sigma`` chooses: "reset" or "carry", control.py). Writes
+{mode_targets: median, mean, p90, max, targets, seconds, sigma} as JSON.
 
 Example (the GPU run recorded in results/hexapod-paper/walk_planners.json):
   mjx-affordance train hexapod --preset paper --out runs/hx
@@ -35,6 +36,7 @@ MODES = (
     ("measured", {"planner": "measured"}),
     ("measured_x2", {"planner": "measured", "fine": 2}),  # the actual map, cells half the size
     ("measured_x4", {"planner": "measured", "fine": 4}),
+    ("measured_then_learned_x2", {"planner": "measured_then_learned", "fine": 2}),
     ("true", {"planner": "true"}),
 )
 

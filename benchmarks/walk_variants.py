@@ -6,10 +6,11 @@ errors of:
 - ``lattice_S``: the learned planner (``continue`` and ``restart``) inverting its predicted grid
   on an S x S lattice of omegas instead of the training grid (S = 13, 25 for a 7 x 7 grid): how
   much of its error is the interpolation between grid points;
-- ``hold_K``: omega read once from the actual map on a 13 x 13 lattice (``measured_x2``) and held
-  for the first K time points, then the learned planner (``continue``) for the rest (K = 0: the
-  learned planner alone; K = horizon: ``measured_x2``): whether re-planning through the predictor
-  corrects the drift of a held omega or adds to it.
+- ``hold_K``: the ``measured_then_learned`` planner (control.py) on a 13 x 13 lattice: omega
+  read once from the actual map (``measured_x2``) and held for the first K time points, then the
+  learned planner (``continue``) for the rest (K = 0: the learned planner alone; K = horizon:
+  ``measured_x2``): whether re-planning through the predictor corrects the drift of a held
+  omega or adds to it.
 
 The learned planner starts each re-plan from the predictor's raw sigma as the run's
 ``walk_sigma`` says, or ``--sigma`` (control.py; carried through held time points too).
@@ -28,34 +29,9 @@ from mjx_affordance import platform
 platform.configure()
 
 import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from mjx_affordance import (  # noqa: E402
-    control,
-    grid,
-    hexapod_sim,
-    hexapod_training,
-    networks,
-    pipeline,
-)
-
-
-def hold_then_learned(config, params, sim, plan, carry, targets, omega, hold) -> np.ndarray:
-    """Walk errors [W]: ``omega`` [W, 2] held for ``hold`` time points, then ``plan`` for the
-    rest; ``plan`` and ``carry`` (the predictor's raw sigma) from control.batched_planner."""
-    data = sim.start_batch(targets.shape[0])
-    start = state = sim.sensors(data)
-    raw_sigma = jnp.full_like(start, networks.INITIAL_RAW_SIGMA)
-    for t in range(config.horizon):
-        if t < hold:
-            action = sim.policy_actions(params["proposer"], state, omega)
-        else:
-            _, action, _ = plan(params, state, start, targets, config.horizon - t, raw_sigma)
-        raw_sigma = carry(params, state, start, raw_sigma, action)
-        data, state = sim.step(data, action)
-    reached = hexapod_training.displacement(state, start)
-    return np.linalg.norm(np.asarray(reached) - np.asarray(targets), axis=-1)
+from mjx_affordance import control, grid, hexapod_sim, pipeline  # noqa: E402
 
 
 def main(run_dir: str, out: str, sizes=(20, 100), lattices=(13, 25), sigma=None) -> dict:
@@ -65,7 +41,6 @@ def main(run_dir: str, out: str, sizes=(20, 100), lattices=(13, 25), sigma=None)
     sim = hexapod_sim.HexapodSimulator(config, model.nets.proposer.apply, model.grid)
     outcome = sim.grid_outcomes(params["proposer"], config.horizon)
     fine = 2 * (config.grid_side - 1) + 1  # measured_x2's lattice
-    plan, carry = control.batched_planner(config, model, "continue", sigma)
     key, results = jax.random.key(123), {}
 
     def record(name, n, error):
@@ -91,14 +66,12 @@ def main(run_dir: str, out: str, sizes=(20, 100), lattices=(13, 25), sigma=None)
                     config, finer, params, sim, targets, replan=replan, sigma=sigma
                 )
                 record(f"lattice_{side}_{replan}", n, walk["error"])
-        measured = control.walk_to_targets(
-            config, model, params, sim, targets, planner="measured", measure_side=fine
-        )
-        held = measured["omegas"][:, 0]  # the measured planner's omega, held all the walk
-        for hold in range(config.horizon):
-            error = hold_then_learned(config, params, sim, plan, carry, targets, held, hold)
-            record(f"hold_{hold}", n, error)
-        record(f"hold_{config.horizon}", n, measured["error"])
+        for hold in range(config.horizon + 1):
+            walk = control.walk_to_targets(
+                config, model, params, sim, targets, planner="measured_then_learned",
+                measure_side=fine, sigma=sigma, hold=hold,
+            )  # fmt: skip
+            record(f"hold_{hold}", n, walk["error"])
     return results
 
 
@@ -107,7 +80,7 @@ if __name__ == "__main__":
     parser.add_argument("run_dir")
     parser.add_argument("out")
     parser.add_argument("--targets", nargs="+", type=int, default=[20, 100])
-    parser.add_argument("--lattices", nargs="+", type=int, default=[13, 25])
+    parser.add_argument("--lattices", nargs="*", type=int, default=[13, 25])
     parser.add_argument("--sigma", choices=control.SIGMAS, default=None)
     args = parser.parse_args()
     main(args.run_dir, args.out, tuple(args.targets), tuple(args.lattices), args.sigma)

@@ -96,6 +96,7 @@ def test_evaluate_writes_metrics_figures_and_video(full_run):
         "max_displacement", "fold_fraction", "walk_error_median", "min_spacing", "nn_spacing",
         "pred_error_median", "wall_clock_collect_s", "wall_clock_predictor_s",
         "wall_clock_proposer_s", "random_max_displacement",
+        "walk_error_median_measured_then_learned",
     ):  # fmt: skip
         assert np.isfinite(saved[key]), key
     config = tiny_config()
@@ -149,8 +150,19 @@ def test_walk_replan_modes_and_the_true_planner(full_run):
     np.testing.assert_allclose(same["omegas"], walks["measured"]["omegas"], atol=1e-5)
     fine = walk_to(planner="measured", measure_side=2 * config.grid_side)
     assert np.all(np.isfinite(fine["error"])) and np.all(np.abs(fine["omegas"]) <= 1)
-    with pytest.raises(ValueError, match="measure_side is for the measured planner"):
+    # measured_then_learned holds the measured omega, then re-plans the last time point through
+    # the predictor; holding none is the learned planner.
+    then = walk_to(planner="measured_then_learned")
+    np.testing.assert_allclose(then["omegas"][:, :-1], held[:, :-1], atol=1e-6)
+    unheld = walk_to(planner="measured_then_learned", hold=0)
+    np.testing.assert_allclose(unheld["omegas"], walks["continue"]["omegas"], atol=1e-6)
+    np.testing.assert_allclose(unheld["error"], walks["continue"]["error"], atol=1e-5)
+    with pytest.raises(ValueError, match="measure_side is for the measured"):
         walk_to(measure_side=5)
+    with pytest.raises(ValueError, match=f"0..{config.horizon} time points; got 9"):
+        walk_to(planner="measured_then_learned", hold=9)
+    with pytest.raises(ValueError, match="hold is for the measured_then_learned planner"):
+        walk_to(hold=1)
     with pytest.raises(ValueError, match="planner must be one of"):
         walk_to(planner="oracle")
 

@@ -38,8 +38,12 @@ every walk starts at rest):
 - ``"corrected"``: the learned planner (``continue``) whose predicted grid is corrected by the
   predictor's error on the grid from rest, ``(actual - predicted) * steps_left / horizon``: exact
   at the start, fading as the walk goes on.
+- ``"measured_then_learned"``: the measured planner's omega held for the first ``hold`` time
+  points (default all but the last), then the learned planner (``continue``) re-plans from the
+  true state for the rest: the actual map steers the bulk of the walk and the predictor corrects
+  its drift where its own error is smallest, one or two time points ahead.
 
-These three always re-plan in the walk's frame (``continue``).
+These four always re-plan in the walk's frame (``continue``).
 """
 
 import functools
@@ -57,7 +61,7 @@ Replan = configs.WalkReplan
 REPLANS = get_args(configs.WalkReplan)
 Sigma = configs.WalkSigma
 SIGMAS = get_args(configs.WalkSigma)
-Planner = Literal["learned", "true", "measured", "corrected"]
+Planner = Literal["learned", "true", "measured", "corrected", "measured_then_learned"]
 PLANNERS = get_args(Planner)
 
 
@@ -180,6 +184,7 @@ def walk_to_targets(
     planner: Planner = "learned",
     measure_side: int | None = None,
     sigma: Sigma | None = None,
+    hold: int | None = None,
 ) -> dict:
     """Walks one robot per target [W, 2] (displacements from the rest state) for ``horizon``
     time points, re-planning from the true state before each.
@@ -188,13 +193,18 @@ def walk_to_targets(
       plan: a planner from :func:`make_planner` (default: one for ``replan``).
       replan: "continue" or "restart" (module docstring); default ``config.walk_replan``.
       planner: "learned" (the predictor), "true" (MJX forks), "measured" (the actual grid from
-        rest, omega held) or "corrected" (the predictor, corrected by its error on that grid);
-        module docstring.
-      measure_side: the "measured" planner's lattice of omegas (measure_side^2 worlds, the
-        grid's value convention); default: the grid's side.
-      sigma: the predictor's raw sigma at each re-plan of the "learned" and "corrected" planners,
-        "reset" or "carry" (module docstring); default ``config.walk_sigma``. With ``plan``
-        given, "carry" carries it in ``replan``'s frame.
+        rest, omega held), "corrected" (the predictor, corrected by its error on that grid) or
+        "measured_then_learned" (the measured omega held, then the predictor); module
+        docstring.
+      measure_side: the lattice of omegas of the planners that measure the actual map
+        ("measured", "measured_then_learned"): measure_side^2 worlds, the grid's value
+        convention; default: the grid's side.
+      sigma: the predictor's raw sigma at each re-plan of the planners that use it ("learned",
+        "corrected", "measured_then_learned"), "reset" or "carry" (module docstring; carried
+        through held time points too); default ``config.walk_sigma``. With ``plan`` given,
+        "carry" carries it in ``replan``'s frame.
+      hold: "measured_then_learned"'s time points of held omega, 0..horizon (0: the learned
+        planner alone; horizon: the measured planner); default horizon - 1.
 
     Returns:
       {"reached": [W, 2] final displacements, "error": [W] distances to the targets,
@@ -202,12 +212,19 @@ def walk_to_targets(
     """
     if planner not in PLANNERS:
         raise ValueError(f"planner must be one of {', '.join(PLANNERS)}; got {planner!r}")
-    if measure_side is not None and (planner != "measured" or measure_side < 2):
+    measures = planner in ("measured", "measured_then_learned")
+    if measure_side is not None and (not measures or measure_side < 2):
         raise ValueError(
-            f"measure_side is for the measured planner, an integer >= 2; got {measure_side!r} "
-            f"with planner {planner!r}"
+            f"measure_side is for the measured and measured_then_learned planners, an integer "
+            f">= 2; got {measure_side!r} with planner {planner!r}"
         )
-    if planner in ("true", "measured", "corrected"):
+    if hold is not None and (planner != "measured_then_learned" or not 0 <= hold <= config.horizon):
+        raise ValueError(
+            f"hold is for the measured_then_learned planner, 0..{config.horizon} time points; got "
+            f"{hold!r} with planner {planner!r}"
+        )
+    hold = config.horizon - 1 if hold is None else hold
+    if planner in ("true", "measured", "corrected", "measured_then_learned"):
         replan = "continue"
     replan = replan or config.walk_replan
     sigma = sigma or config.walk_sigma
@@ -219,9 +236,9 @@ def walk_to_targets(
     raw_sigma = jnp.full_like(start, networks.INITIAL_RAW_SIGMA)
     side = model.side if measure_side is None else measure_side  # of the grid that is inverted
     invert = lambda grids: invert_grids(grids, targets, side, model.symmetric)
-    if planner == "corrected" or (planner == "measured" and measure_side is None):
+    if planner == "corrected" or (measures and measure_side is None):
         actual = jnp.asarray(sim.grid_outcomes(params["proposer"], config.horizon)["displacement"])
-    elif planner == "measured":  # the actual map on another lattice, from rest
+    elif measures:  # the actual map on another lattice, from rest
         lattice = grid.make_control_grid(side, symmetric=model.symmetric)
         rest = sim.start_batch(lattice.shape[0])
         actual = sim.continued_outcomes(params["proposer"], rest, lattice, config.horizon)
@@ -231,10 +248,12 @@ def walk_to_targets(
         if planner == "true":
             omega = _true_plan(model, params, sim, data, targets, left)
             action = sim.policy_actions(params["proposer"], state, omega)
-        elif planner == "measured":
+        elif planner == "measured" or (planner == "measured_then_learned" and t < hold):
             if t == 0:
                 omega = invert(jnp.broadcast_to(actual, (n, *actual.shape)))
             action = sim.policy_actions(params["proposer"], state, omega)
+            if planner == "measured_then_learned":
+                raw_sigma = carry(params, state, start, raw_sigma, action)
         else:
             omega, action, predicted = plan_all(params, state, start, targets, left, raw_sigma)
             if planner == "corrected":

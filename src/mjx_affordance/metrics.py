@@ -34,7 +34,12 @@ robot's radius is 2, its body's 1):
 - ``coverage_cells`` / ``random_coverage_cells``: distinct ``coverage_cell``-sized squares of the
   plane holding a final displacement of the grid / of as many random gaits ("unique coordinates").
 - ``walk_error_median`` / ``walk_error_max``: distance to ``walk_targets`` random reachable targets
-  (the actual grid interpolated at random omegas) after walking to them with control.py.
+  (the actual grid interpolated at random omegas) after walking to them with control.py (the
+  learned planner, re-planning every time point).
+- ``walk_error_median_measured_then_learned`` / ``walk_error_max_measured_then_learned``: the
+  same walks with control.py's ``measured_then_learned`` planner: the actual map's omega
+  (measured from rest on a lattice of cells half the grid's) held for all time points but the
+  last, which the learned planner re-plans.
 """
 
 import jax
@@ -205,6 +210,10 @@ def evaluate_hexapod(
         target_key, jnp.asarray(actual), config.walk_targets, config
     )
     walk = control.walk_to_targets(config, model, params, sim, targets)
+    fine = 2 * (side - 1) + 1  # the lattice of cells half the grid's
+    then_learned = control.walk_to_targets(
+        config, model, params, sim, targets, planner="measured_then_learned", measure_side=fine
+    )
     metrics = {
         "max_displacement": float(np.max(np.linalg.norm(actual, axis=-1))),
         "random_max_displacement": float(np.max(np.linalg.norm(random_reached, axis=-1))),
@@ -215,6 +224,8 @@ def evaluate_hexapod(
         "random_coverage_cells": unique_cells(random_reached, config.coverage_cell),
         "walk_error_median": float(np.median(walk["error"])),
         "walk_error_max": float(np.max(walk["error"])),
+        "walk_error_median_measured_then_learned": float(np.median(then_learned["error"])),
+        "walk_error_max_measured_then_learned": float(np.max(then_learned["error"])),
         "walk_targets": int(config.walk_targets),
     }
     arrays = {
