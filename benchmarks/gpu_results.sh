@@ -71,7 +71,8 @@ for name in "$@"; do
         if ((trained == 0)); then
             [ -d runs/hx-export ] || stage hexapod-export 30 $mj export runs/hx --out runs/hx-export
             stage hexapod-walk 60 $py benchmarks/walk_planners.py runs/hx \
-                "$out/hexapod-paper/walk_planners.json" --modes continue restart measured_x2
+                "$out/hexapod-paper/walk_planners.json" --modes continue restart measured_x2 \
+                measured_then_learned_x2
             # The same learned planner with the predictor's raw sigma reset at every re-plan.
             stage hexapod-walk-reset 30 $py benchmarks/walk_planners.py runs/hx \
                 "$out/hexapod-paper/walk_planners_reset.json" --modes continue restart \
