@@ -59,7 +59,7 @@ def main(run_dir: str, out: str, modes=None, sizes=(20, 100), sigma=None) -> dic
             start = time.perf_counter()
             kwargs = dict(kwargs)
             if "fine" in kwargs:
-                kwargs["measure_side"] = kwargs.pop("fine") * (config.grid_side - 1) + 1
+                kwargs["measure_side"] = control.refined_side(config.grid_side, kwargs.pop("fine"))
             walk = control.walk_to_targets(
                 config, model, params, sim, targets, sigma=sigma, **kwargs
             )

@@ -40,7 +40,7 @@ def main(run_dir: str, out: str, sizes=(20, 100), lattices=(13, 25), sigma=None)
     sigma = sigma or config.walk_sigma
     sim = hexapod_sim.HexapodSimulator(config, model.nets.proposer.apply, model.grid)
     outcome = sim.grid_outcomes(params["proposer"], config.horizon)
-    fine = 2 * (config.grid_side - 1) + 1  # measured_x2's lattice
+    fine = control.refined_side(config.grid_side, 2)  # measured_x2's lattice
     key, results = jax.random.key(123), {}
 
     def record(name, n, error):

@@ -157,7 +157,9 @@ def test_walk_replan_modes_and_the_true_planner(full_run):
     unheld = walk_to(planner="measured_then_learned", hold=0)
     np.testing.assert_allclose(unheld["omegas"], walks["continue"]["omegas"], atol=1e-6)
     np.testing.assert_allclose(unheld["error"], walks["continue"]["error"], atol=1e-5)
-    with pytest.raises(ValueError, match="measure_side is for the measured"):
+    with pytest.raises(
+        ValueError, match="measure_side is for the measured and measured_then_learned planners"
+    ):
         walk_to(measure_side=5)
     with pytest.raises(ValueError, match=f"0..{config.horizon} time points; got 9"):
         walk_to(planner="measured_then_learned", hold=9)

@@ -142,7 +142,7 @@ def test_hexapod_predicted_grid_carries_the_raw_sigma(hexapod_setup):
     grid_size = 2 * proposer.model.grid.shape[0]
     grids = {s: np.asarray(states[s].obs[-grid_size:]) for s in states}
     assert not np.allclose(grids["carry"], grids["reset"])  # the grid reads the raw sigma
-    # The first observation (at rest) is the same either way.
+    # An episode starts from the rest state's raw sigma.
     np.testing.assert_array_equal(first.pipeline_state.raw_sigma, reset)
 
 

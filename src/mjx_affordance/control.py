@@ -139,6 +139,13 @@ def batched_planner(
     return plan_all, jax.jit(jax.vmap(step, in_axes=(None, 0, 0, 0, 0)))
 
 
+def refined_side(side: int, factor: int) -> int:
+    """The side of a lattice of omegas whose cells are ``factor`` times smaller than a
+    ``side`` x ``side`` grid's (the grid's nodes among its own): the measured planners'
+    ``measure_side``."""
+    return factor * (side - 1) + 1
+
+
 @functools.partial(jax.jit, static_argnames=("side", "symmetric"))
 def invert_grids(outcomes: jax.Array, targets: jax.Array, side: int, symmetric: bool):
     """grid.omega_for_target per world: grids [W, G, 2], targets [W, 2] -> omegas [W, 2]."""
@@ -252,8 +259,6 @@ def walk_to_targets(
             if t == 0:
                 omega = invert(jnp.broadcast_to(actual, (n, *actual.shape)))
             action = sim.policy_actions(params["proposer"], state, omega)
-            if planner == "measured_then_learned":
-                raw_sigma = carry(params, state, start, raw_sigma, action)
         else:
             omega, action, predicted = plan_all(params, state, start, targets, left, raw_sigma)
             if planner == "corrected":
@@ -261,6 +266,7 @@ def walk_to_targets(
                     correction = actual - predicted[0]
                 omega = invert(predicted + correction * (left / config.horizon))
                 action = sim.policy_actions(params["proposer"], state, omega)
+        if planner not in ("true", "measured"):  # the planners that read the predictor
             raw_sigma = carry(params, state, start, raw_sigma, action)
         data, state = sim.step(data, action)
         path.append(np.asarray(hexapod_training.displacement(state, start)))

@@ -210,7 +210,7 @@ def evaluate_hexapod(
         target_key, jnp.asarray(actual), config.walk_targets, config
     )
     walk = control.walk_to_targets(config, model, params, sim, targets)
-    fine = 2 * (side - 1) + 1  # the lattice of cells half the grid's
+    fine = control.refined_side(side, 2)
     then_learned = control.walk_to_targets(
         config, model, params, sim, targets, planner="measured_then_learned", measure_side=fine
     )
