@@ -42,7 +42,7 @@ from brax.envs import base as brax_base
 from brax.envs.wrappers import training as brax_training
 from flax import struct
 
-from mjx_affordance import control, grid, hexapod_training, networks, rl_physics, training
+from mjx_affordance import configs, control, grid, hexapod_training, networks, rl_physics, training
 from mjx_affordance.envs import hexapod, reacher
 from mjx_affordance.envs import hexapod_constants as HC
 from mjx_affordance.envs import reacher_constants as RC
@@ -65,7 +65,7 @@ class Proposer(NamedTuple):
     model: training.ReacherModel | hexapod_training.HexapodModel
     params: dict
     horizon: int = 1
-    sigma: str = "reset"
+    sigma: configs.WalkSigma = "reset"
 
 
 def _check(action_space: str, proposer: Proposer | None, observe_grid: bool) -> None:
