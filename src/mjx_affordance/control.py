@@ -231,7 +231,7 @@ def walk_to_targets(
             f"{hold!r} with planner {planner!r}"
         )
     hold = config.horizon - 1 if hold is None else hold
-    if planner in ("true", "measured", "corrected", "measured_then_learned"):
+    if planner != "learned":  # the other planners re-plan in the walk's frame (module docstring)
         replan = "continue"
     replan = replan or config.walk_replan
     sigma = sigma or config.walk_sigma
