@@ -7,10 +7,10 @@ errors of:
   on an S x S lattice of omegas instead of the training grid (S = 13, 25 for a 7 x 7 grid): how
   much of its error is the interpolation between grid points;
 - ``hold_K``: the ``measured_then_learned`` planner (control.py) on a 13 x 13 lattice: omega
-  read once from the actual map (``measured_x2``) and held for the first K time points, then the
-  learned planner (``continue``) for the rest (K = 0: the learned planner alone; K = horizon:
-  ``measured_x2``): whether re-planning through the predictor corrects the drift of a held
-  omega or adds to it.
+  read once from the actual map (``measured_x2``, measured once for every K) and held for the
+  first K time points, then the learned planner (``continue``) for the rest (K = 0: the learned
+  planner alone; K = horizon: ``measured_x2``): whether re-planning through the predictor
+  corrects the drift of a held omega or adds to it.
 
 The learned planner starts each re-plan from the predictor's raw sigma as the run's
 ``walk_sigma`` says, or ``--sigma`` (control.py; carried through held time points too).
@@ -41,6 +41,7 @@ def main(run_dir: str, out: str, sizes=(20, 100), lattices=(13, 25), sigma=None)
     sim = hexapod_sim.HexapodSimulator(config, model.nets.proposer.apply, model.grid)
     outcome = sim.grid_outcomes(params["proposer"], config.horizon)
     fine = control.refined_side(config.grid_side, 2)  # measured_x2's lattice
+    measured = control.measured_map(config, model, params, sim, fine)  # shared by every hold
     key, results = jax.random.key(123), {}
 
     def record(name, n, error):
@@ -69,7 +70,7 @@ def main(run_dir: str, out: str, sizes=(20, 100), lattices=(13, 25), sigma=None)
         for hold in range(config.horizon + 1):
             walk = control.walk_to_targets(
                 config, model, params, sim, targets, planner="measured_then_learned",
-                measure_side=fine, sigma=sigma, hold=hold,
+                measure_side=fine, sigma=sigma, hold=hold, measured=measured,
             )  # fmt: skip
             record(f"hold_{hold}", n, walk["error"])
     return results

@@ -150,6 +150,17 @@ def test_walk_replan_modes_and_the_true_planner(full_run):
     np.testing.assert_allclose(same["omegas"], walks["measured"]["omegas"], atol=1e-5)
     fine = walk_to(planner="measured", measure_side=2 * config.grid_side)
     assert np.all(np.isfinite(fine["error"])) and np.all(np.abs(fine["omegas"]) <= 1)
+    # A map measured once and passed in walks as the one measured inside.
+    fine_map = control.measured_map(config, model, params, sim, 2 * config.grid_side)
+    assert fine_map.shape == (4 * config.grid_side**2, 2)
+    again = walk_to(planner="measured", measure_side=2 * config.grid_side, measured=fine_map)
+    np.testing.assert_array_equal(again["omegas"], fine["omegas"])
+    with pytest.raises(ValueError, match=rf"shape \({config.grid_side**2}, 2\) for measure_side"):
+        walk_to(planner="measured", measured=fine_map)
+    with pytest.raises(ValueError, match="got shape .* with planner 'learned'"):
+        walk_to(measured=outcome["displacement"])
+    with pytest.raises(ValueError, match="measure_side must be an integer >= 2; got 1"):
+        control.measured_map(config, model, params, sim, 1)
     # measured_then_learned holds the measured omega, then re-plans the last time point through
     # the predictor; holding none is the learned planner.
     then = walk_to(planner="measured_then_learned")

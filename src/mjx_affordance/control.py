@@ -180,6 +180,29 @@ def random_grid_targets(
     return jax.vmap(interpolate)(omegas)
 
 
+def measured_map(
+    config: configs.HexapodConfig,
+    model: hexapod_training.HexapodModel,
+    params: dict,
+    sim: hexapod_sim.HexapodSimulator,
+    measure_side: int | None = None,
+) -> jax.Array:
+    """The ACTUAL map from rest [S^2, 2]: the final displacement of the proposer's policy at
+    every omega of an S x S lattice (S = ``measure_side``; default: the grid itself, the actual
+    outcome grid), closed loop on the true state for ``horizon`` time points, S^2 worlds. What
+    the measured planners of :func:`walk_to_targets` invert; measure it once and pass it as
+    ``measured`` to walk many times with the same lattice."""
+    if measure_side is not None and (
+        not isinstance(measure_side, int) or isinstance(measure_side, bool) or measure_side < 2
+    ):
+        raise ValueError(f"measure_side must be an integer >= 2; got {measure_side!r}")
+    if measure_side is None:
+        return jnp.asarray(sim.grid_outcomes(params["proposer"], config.horizon)["displacement"])
+    lattice = grid.make_control_grid(measure_side, symmetric=model.symmetric)
+    rest = sim.start_batch(lattice.shape[0])
+    return sim.continued_outcomes(params["proposer"], rest, lattice, config.horizon)
+
+
 def walk_to_targets(
     config: configs.HexapodConfig,
     model: hexapod_training.HexapodModel,
@@ -192,6 +215,7 @@ def walk_to_targets(
     measure_side: int | None = None,
     sigma: Sigma | None = None,
     hold: int | None = None,
+    measured: jax.Array | None = None,
 ) -> dict:
     """Walks one robot per target [W, 2] (displacements from the rest state) for ``horizon``
     time points, re-planning from the true state before each.
@@ -212,6 +236,9 @@ def walk_to_targets(
         "carry" carries it in ``replan``'s frame.
       hold: "measured_then_learned"'s time points of held omega, 0..horizon (0: the learned
         planner alone; horizon: the measured planner); default horizon - 1.
+      measured: the actual map from rest [measure_side^2, 2] (:func:`measured_map` with the same
+        ``measure_side``), for the planners that read it ("measured", "corrected",
+        "measured_then_learned"); default: measured here.
 
     Returns:
       {"reached": [W, 2] final displacements, "error": [W] distances to the targets,
@@ -230,6 +257,14 @@ def walk_to_targets(
             f"hold is for the measured_then_learned planner, 0..{config.horizon} time points; got "
             f"{hold!r} with planner {planner!r}"
         )
+    reads_map = measures or planner == "corrected"
+    side = model.side if measure_side is None else measure_side  # of the grid that is inverted
+    if measured is not None and (not reads_map or tuple(measured.shape) != (side * side, 2)):
+        raise ValueError(
+            f"measured is the actual map of the measured and corrected planners, shape "
+            f"({side * side}, 2) for measure_side {side}; got shape {tuple(measured.shape)} with "
+            f"planner {planner!r}"
+        )
     hold = config.horizon - 1 if hold is None else hold
     if planner != "learned":  # the other planners re-plan in the walk's frame (module docstring)
         replan = "continue"
@@ -241,14 +276,12 @@ def walk_to_targets(
     start = sim.sensors(data)
     state = start
     raw_sigma = jnp.full_like(start, networks.INITIAL_RAW_SIGMA)
-    side = model.side if measure_side is None else measure_side  # of the grid that is inverted
     invert = lambda grids: invert_grids(grids, targets, side, model.symmetric)
-    if planner == "corrected" or (measures and measure_side is None):
-        actual = jnp.asarray(sim.grid_outcomes(params["proposer"], config.horizon)["displacement"])
-    elif measures:  # the actual map on another lattice, from rest
-        lattice = grid.make_control_grid(side, symmetric=model.symmetric)
-        rest = sim.start_batch(lattice.shape[0])
-        actual = sim.continued_outcomes(params["proposer"], rest, lattice, config.horizon)
+    if reads_map:
+        actual = measured
+        if actual is None:
+            actual = measured_map(config, model, params, sim, measure_side)
+        actual = jnp.asarray(actual)
     path, omegas = [np.zeros((n, 2))], []
     for t in range(config.horizon):
         left = config.horizon - t
