@@ -200,10 +200,37 @@ def test_reacher_envs_are_valid_brax_envs():
     scene0 = jax.tree.map(lambda x: x[0], start.pipeline_state.scene)
     tip = task.physics.reach(scene0, actions["raw"][0])
     np.testing.assert_allclose(after.pipeline_state.tip[0], tip, atol=1e-6)
+    # The interface's own controller runs the reacher's episodes too (measured grid: G reaches
+    # per episode); success is the final distance within the radius.
+    env = envs["affordance"]
+    ref = rl_envs.interface_episodes(env, keys[:2], measured=True)
+    assert ref["final_distance"].shape == (2,) and np.all(np.isfinite(ref["final_distance"]))
+    np.testing.assert_array_equal(ref["success"], ref["final_distance"] < config.success_radius)
     # Goals are reachable: tips of random actions from rest, within the arm's reach of its pivot.
     pivot = np.asarray(RC.FIRST_PIVOT)
     reach = np.linalg.norm(np.asarray(task.train_tasks.goal) - pivot, axis=-1)
     assert np.all(reach <= RC.ARM_REACH + 1e-4)
+
+
+def test_interface_controller_reaches_the_grid_nodes(hexapod_setup):
+    # The interface's own controller inverts the grid for the goal: a goal ON the true grid (a
+    # node's outcome) is reached by that node's policy, to the physics' repeatability.
+    config, proposer, task, _ = hexapod_setup
+    outcomes = rl_envs.hexapod_grid_outcomes(task.physics, proposer, config.episode_length)
+    node = int(np.argmax(np.linalg.norm(np.asarray(outcomes), axis=-1)))  # the farthest
+    env = rl_envs.HexapodGoalEnv(
+        "affordance", task.physics, proposer=proposer, goal_source="grid",
+        grid_outcomes=outcomes, episode_length=config.episode_length, observe_grid=True,
+    )  # fmt: skip
+    env._goal = lambda key: outcomes[node]
+    keys = jax.random.split(jax.random.PRNGKey(4), 2)
+    measured = rl_envs.interface_episodes(env, keys, measured=True)
+    np.testing.assert_allclose(measured["final_distance"], 0.0, atol=1e-3)
+    assert np.all(measured["success"] == 1)
+    predicted = rl_envs.interface_episodes(env, keys)
+    assert predicted["final_distance"].shape == (2,) and np.all(predicted["final_distance"] > 0)
+    with pytest.raises(ValueError, match="acts in omega; got a raw env"):
+        rl_envs.interface_episodes(rl_envs.HexapodGoalEnv("raw", task.physics), keys)
 
 
 def test_ppo_runs_and_writes_the_results(hexapod_setup, tmp_path):
@@ -228,6 +255,14 @@ def test_ppo_runs_and_writes_the_results(hexapod_setup, tmp_path):
     assert m["final_success_rate_mean"] == curve["success_rate"][-1]
     assert metrics["proposer"] == "untrained" and metrics["sim_backend"] == "mujoco"
     assert "| affordance | 1 |" in rl_results.table(metrics)
+    # The interface's own controller, no learning, on as many episodes as the config says.
+    for grid_name in ("predicted_grid", "measured_grid"):
+        reference = metrics["interface"][grid_name]
+        assert reference["episodes"] == config.interface_episodes
+        assert 0.0 <= reference["success_rate"] <= 1.0 and reference["final_distance_mean"] > 0
+        assert f"| interface, {grid_name.replace('_', ' ')} (no learning) |" in rl_results.table(
+            metrics
+        )
     # Same seed, same result.
     rl.run(config, tmp_path / "b", proposer)
     (repeat,) = json.loads((tmp_path / "b" / "history.json").read_text())["affordance"]

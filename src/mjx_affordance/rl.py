@@ -10,7 +10,8 @@ episodes on held-out tasks with the deterministic policy, ``num_evals`` times pe
 
 NOT pure: it trains, times and writes ``OUT/config.json``, ``OUT/history.json`` (per action space,
 per seed: success rate and return against env and physics steps), ``OUT/metrics.json`` (per action
-space: final success rate and return, mean and std over seeds, steps to ``target_success_rate``)
+space: final success rate and return, mean and std over seeds, steps to ``target_success_rate``;
+and the affordance interface's own controller, :func:`interface_reference`)
 and ``OUT/learning_curves.png`` (rl_results.py). ``resume`` continues an interrupted run.
 
 The task bank (reacher scenes and goals) comes from ``config.seed`` and is the same for every PPO
@@ -65,6 +66,9 @@ class RLConfig:
     observe_grid: bool = False  # the predicted outcome grid in the affordance arm's observation
     raw_action_scale: float = 0.3  # hexapod raw coefficient = scale * action (proposer's bound)
     target_success_rate: float = 0.5  # report the physics steps needed to reach it
+    # Episodes of the interface's own controller on the evaluation tasks (no learning; 0: none):
+    # the affordance space's reference in metrics.json (interface_reference).
+    interface_episodes: int = 256
     # PPO (brax.training.agents.ppo.train). Env steps per training step: batch_size *
     # num_minibatches * unroll_length, collected by num_envs envs.
     num_timesteps: int = 737_280  # 10 epochs x 3 training steps x 24 576 env steps (74 M physics)
@@ -103,6 +107,7 @@ class RLConfig:
                      "unroll_length", "num_updates_per_batch", "num_eval_envs"):  # fmt: skip
             _integer(self, name, 1)
         _integer(self, "seed", 0)
+        _integer(self, "interface_episodes", 0)
         _integer(self, "num_evals", 2)
         _integer(self, "max_obstacles", 0)
         if self.max_obstacles > RC.MAX_OBSTACLES:
@@ -180,7 +185,7 @@ _QUICK = dict(
 _TINY = dict(
     num_seeds=1, task_bank=8, eval_task_bank=8, num_envs=4, batch_size=4, num_minibatches=1,
     num_updates_per_batch=1, num_evals=3, num_eval_envs=4, policy_hidden=(16,),
-    value_hidden=(16,),
+    value_hidden=(16,), interface_episodes=4,
 )  # fmt: skip
 RL_PRESETS = {
     "reacher": {
@@ -358,6 +363,40 @@ def make_envs(
     return env, env
 
 
+def interface_reference(
+    config: RLConfig, task: Task, proposer: rl_envs.Proposer
+) -> dict[str, dict] | None:
+    """The affordance interface's own controller on the evaluation tasks, no learning
+    (rl_envs.interface_episodes): what the action space offers an agent that has learned the
+    inverse map perfectly. Per grid ("predicted_grid": the predictor's, as the interface is
+    used; "measured_grid": the true one): success rate and mean final distance over
+    ``interface_episodes`` episodes (from ``config.seed``; the reacher's from the held-out bank).
+    None with ``interface_episodes`` 0.
+
+    The hexapod's predicted grid starts each re-plan from the raw sigma its run's ``walk_sigma``
+    says, as control.py's walk.
+    """
+    if config.interface_episodes == 0:
+        return None
+    if config.robot == "hexapod" and task.grid_outcomes is None:  # the measured grid, from rest
+        outcomes = rl_envs.hexapod_grid_outcomes(task.physics, proposer, config.episode_length)
+        task = task._replace(grid_outcomes=outcomes)
+    # observe_grid: the hexapod env carries the raw sigma (its observation is not read here).
+    observing = dataclasses.replace(config, observe_grid=True)
+    _, env = make_envs(observing, task, "affordance", proposer)
+    key = jax.random.fold_in(jax.random.key(config.seed), 23)
+    keys = jax.random.split(key, config.interface_episodes)
+    reference = {}
+    for name, measured in (("predicted_grid", False), ("measured_grid", True)):
+        episodes = rl_envs.interface_episodes(env, keys, measured)
+        reference[name] = {
+            "success_rate": float(np.mean(episodes["success"])),
+            "final_distance_mean": float(np.mean(episodes["final_distance"])),
+            "episodes": config.interface_episodes,
+        }
+    return reference
+
+
 # ---- PPO ----------------------------------------------------------------------------------------
 
 
@@ -516,6 +555,7 @@ def run(
         "action_spaces": {
             space: rl_results.summarise(r, config.target_success_rate) for space, r in runs.items()
         },
+        "interface": interface_reference(config, task, proposer) if proposer else None,
     }
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     rl_results.plot_learning_curves(runs, out / "learning_curves.png", config.target_success_rate)

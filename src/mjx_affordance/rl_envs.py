@@ -249,6 +249,20 @@ class ReacherGoalEnv(brax_base.Env):
             return action
         return _proposer_angles(self.proposer, task.features, action)
 
+    def interface_grid(self, task: ReacherTask, measured: bool = False) -> jax.Array:
+        """[G, 3] the tips of the proposer's grid actions in the episode's scene: predicted by
+        its predictor, or ``measured`` (G reaches of the true physics)."""
+        model, params = self.proposer.model, self.proposer.params
+        angles = jax.vmap(lambda omega: _proposer_angles(self.proposer, task.features, omega))(
+            model.grid
+        )
+        if measured:
+            return jax.vmap(self.physics.reach, in_axes=(None, 0))(task.scene, angles)
+        predict = lambda a: model.nets.predictor.apply(
+            params["predictor"]["predictor"], task.features, a
+        )
+        return jax.vmap(predict)(angles)[:, training.TIP]
+
     def step(self, state: brax_base.State, action: jax.Array) -> brax_base.State:
         task = state.pipeline_state
         tip = self.physics.reach(task.scene, self._angles(task, action))
@@ -383,6 +397,17 @@ class HexapodGoalEnv(brax_base.Env):
         final = jnp.take(means, steps_left - 1, axis=1)  # [G, 24]
         return (final[:, :2] / HC.POSITION_SCALE).reshape(-1)
 
+    def interface_grid(self, task: HexapodTask, measured: bool = False) -> jax.Array:
+        """[G, 2] the grid policies' final displacements from the start: imagined by the
+        predictor from the current state for the time points left (the raw sigma carried only
+        with ``observe_grid``), or ``measured``, the TRUE outcome grid from rest
+        (``grid_outcomes``)."""
+        if measured:
+            if self.grid_outcomes is None:
+                raise ValueError("the measured interface grid needs the env's grid_outcomes")
+            return self.grid_outcomes
+        return self._predicted_grid(task, self._relative(task)).reshape(-1, 2)
+
     def _obs(self, task: HexapodTask) -> jax.Array:
         relative = self._relative(task)
         displacement = relative[:2] / HC.POSITION_SCALE  # from the start, physical units
@@ -436,6 +461,43 @@ class HexapodGoalEnv(brax_base.Env):
     @property
     def backend(self) -> str:
         return self.physics.backend
+
+
+# ---- the interface's own controller -------------------------------------------------------------
+
+
+def interface_episodes(
+    env: "ReacherGoalEnv | HexapodGoalEnv", keys: jax.Array, measured: bool = False
+) -> dict:
+    """Episodes [N] (one per key) of the affordance interface's own controller, no learning:
+    before every env step, omega by the inverse map of the env's ``interface_grid`` for the
+    goal (grid.omega_for_target), the paper's "reach a target by interpolating the grid".
+
+    ``measured`` False: the grid the predictor imagines from the current state (the reacher's
+    from rest, the same every reach; the hexapod's re-planned each time point, control.py's
+    learned planner in the walk's frame). True: the TRUE grid (the reacher's G reaches in the
+    episode's scene; the hexapod's outcome grid from rest, so its omega is held): the interface
+    with a perfect predictor. ``env`` is an affordance env; chunks of 256 episodes at a time.
+
+    Returns {"success": [N], "final_distance": [N]}, as the env's episode metrics.
+    """
+    if env.action_space != "affordance":
+        raise ValueError(f"the interface's controller acts in omega; got a {env.action_space} env")
+    model = env.proposer.model
+
+    def act(state):
+        task = state.pipeline_state
+        outcomes = env.interface_grid(task, measured)
+        return grid.omega_for_target(outcomes, task.goal, model.side, symmetric=model.symmetric)
+
+    def episode(key):
+        state = env.reset(key)
+        step = lambda s, _: (env.step(s, act(s)), None)
+        state, _ = jax.lax.scan(step, state, None, length=env.episode_length)
+        return {name: state.metrics[name] for name in ("success", "final_distance")}
+
+    run = jax.jit(lambda k: jax.lax.map(episode, k, batch_size=min(256, k.shape[0])))
+    return jax.tree.map(np.asarray, run(keys))
 
 
 # ---- training wrapper ----------------------------------------------------------------------------

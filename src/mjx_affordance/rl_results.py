@@ -16,7 +16,8 @@ from mjx_affordance import checkpoint
 
 NAMES = ("config.json", "history.json", "metrics.json", "learning_curves.png")
 # Fields a resumed run may change: it adds action spaces or seeds to the same experiment.
-_RESUMABLE = ("action_spaces", "num_seeds")
+# (interface_episodes sizes only the reference computed after the training.)
+_RESUMABLE = ("action_spaces", "num_seeds", "interface_episodes")
 
 
 def check_out(out: pathlib.Path, config, *, resume: bool, overwrite: bool) -> None:
@@ -25,7 +26,7 @@ def check_out(out: pathlib.Path, config, *, resume: bool, overwrite: bool) -> No
     Raises:
       FileExistsError: ``out`` holds RL results and neither ``resume`` nor ``overwrite`` is set.
       ValueError: ``resume`` with another experiment than the saved one (fields other than
-        action_spaces and num_seeds differ; the message names them).
+        action_spaces, num_seeds and interface_episodes differ; the message names them).
     """
     saved = pathlib.Path(out) / "config.json"
     if not saved.exists() or overwrite:
@@ -149,5 +150,10 @@ def table(metrics: dict) -> str:
             f"{m['final_return_std']:.3f} | {m['final_distance_mean']:.3f} | "
             f"{m['physics_steps']:,} | {'not reached' if to_target is None else f'{to_target:,}'} "
             f"| {m['wall_clock_s_mean']:.0f} |"
+        )
+    for name, m in (metrics.get("interface") or {}).items():
+        lines.append(
+            f"| interface, {name.replace('_', ' ')} (no learning) | | {m['success_rate']:.3f} | | "
+            f"{m['final_distance_mean']:.3f} | | | |"
         )
     return "\n".join(lines)

@@ -23,6 +23,7 @@ class ReacherModel(NamedTuple):
     nets: networks.ReacherNetworks
     grid: jax.Array  # [G, 2] control points omega
     side: int
+    symmetric: bool = True  # the grid's value convention (grid.make_control_grid)
 
 
 def make_reacher_model(config: configs.ReacherConfig) -> ReacherModel:
@@ -35,7 +36,7 @@ def make_reacher_model(config: configs.ReacherConfig) -> ReacherModel:
         dropout=config.dropout,
     )
     control = grid.make_control_grid(config.grid_side, 2, symmetric=config.symmetric_grid)
-    return ReacherModel(nets, control, config.grid_side)
+    return ReacherModel(nets, control, config.grid_side, config.symmetric_grid)
 
 
 def init_params(model: ReacherModel, key: jax.Array) -> dict:
