@@ -22,7 +22,8 @@ import time
 from mjx_affordance import platform
 
 
-def measure(robot: str, spaces, preset: str, training_steps: int, overrides: dict) -> list[dict]:
+def measure(robot: str, spaces, preset: str, training_steps: int, overrides: dict):
+    """Yields one row per action space, as its PPO run ends."""
     from mjx_affordance import rl
 
     config = rl.rl_config(robot, preset, num_seeds=1, num_evals=3, **overrides)
@@ -35,20 +36,17 @@ def measure(robot: str, spaces, preset: str, training_steps: int, overrides: dic
     start = time.perf_counter()
     task = rl.make_task(config, proposer)
     task_s = time.perf_counter() - start
-    rows = []
     for space in spaces:
         envs = rl.make_envs(config, task, space, proposer)
         run = rl.train_seed(config, *envs, seed=0)
-        rows.append({
+        yield {
             "robot": robot, "action_space": space, "preset": preset, "overrides": overrides,
             "num_envs": config.num_envs, "env_steps_per_training_step": per_step,
             "env_steps": run["env_steps"][-1], "task_bank_s": task_s,
             "wall_clock_s": run["wall_clock_s"], "env_steps_per_s": run["env_steps_per_s"],
             "physics_steps_per_s": run["env_steps_per_s"] * config.physics_steps_per_env_step,
             "sim_backend": task.physics.backend,
-        })  # fmt: skip
-        print(json.dumps(rows[-1]), flush=True)
-    return rows
+        }  # fmt: skip
 
 
 def main() -> None:
@@ -66,12 +64,14 @@ def main() -> None:
     from mjx_affordance import rl, rl_results
 
     overrides = rl.parse_overrides(tuple(args.set))
+    result = {"device": jax.devices()[0].device_kind, "versions": rl_results.versions()}
     rows = []
     for robot in args.robots:
-        rows += measure(robot, args.spaces, args.preset, args.training_steps, overrides)
-        result = {"device": jax.devices()[0].device_kind, "versions": rl_results.versions()}
-        with open(args.out, "w") as f:
-            json.dump({**result, "rows": rows}, f, indent=2)
+        for row in measure(robot, args.spaces, args.preset, args.training_steps, overrides):
+            rows.append(row)
+            print(json.dumps(row), flush=True)
+            with open(args.out, "w") as f:  # after every run: a stopped job keeps its rows
+                json.dump({**result, "rows": rows}, f, indent=2)
 
 
 if __name__ == "__main__":
