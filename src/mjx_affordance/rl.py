@@ -367,11 +367,11 @@ def interface_reference(
     config: RLConfig, task: Task, proposer: rl_envs.Proposer
 ) -> dict[str, dict] | None:
     """The affordance interface's own controller on the evaluation tasks, no learning
-    (rl_envs.interface_episodes): what the action space offers an agent that has learned the
-    inverse map perfectly. Per grid ("predicted_grid": the predictor's, as the interface is
-    used; "measured_grid": the true one): success rate and mean final distance over
-    ``interface_episodes`` episodes (from ``config.seed``; the reacher's from the held-out bank).
-    None with ``interface_episodes`` 0.
+    (rl_envs.interface_episodes): the affordance agents' reference, what inverting the grid
+    gets without any learning (an agent may do better: it can correct from what it sees). Per
+    grid ("predicted_grid": the predictor's, as the interface is used; "measured_grid": the
+    true one): success rate and mean final distance over ``interface_episodes`` episodes (from
+    ``config.seed``; the reacher's from the held-out bank). None with ``interface_episodes`` 0.
 
     The hexapod's predicted grid starts each re-plan from the raw sigma its run's ``walk_sigma``
     says, as control.py's walk.
@@ -555,7 +555,7 @@ def run(
         "action_spaces": {
             space: rl_results.summarise(r, config.target_success_rate) for space, r in runs.items()
         },
-        "interface": interface_reference(config, task, proposer) if proposer else None,
+        "interface": interface_reference(config, task, proposer) if proposer is not None else None,
     }
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     rl_results.plot_learning_curves(runs, out / "learning_curves.png", config.target_success_rate)
