@@ -278,10 +278,9 @@ def walk_to_targets(
     raw_sigma = jnp.full_like(start, networks.INITIAL_RAW_SIGMA)
     invert = lambda grids: invert_grids(grids, targets, side, model.symmetric)
     if reads_map:
-        actual = measured
-        if actual is None:
-            actual = measured_map(config, model, params, sim, measure_side)
-        actual = jnp.asarray(actual)
+        if measured is None:
+            measured = measured_map(config, model, params, sim, measure_side)
+        actual = jnp.asarray(measured)
     path, omegas = [np.zeros((n, 2))], []
     for t in range(config.horizon):
         left = config.horizon - t
