@@ -142,6 +142,10 @@ def test_hexapod_predicted_grid_carries_the_raw_sigma(hexapod_setup):
     grid_size = 2 * proposer.model.grid.shape[0]
     grids = {s: np.asarray(states[s].obs[-grid_size:]) for s in states}
     assert not np.allclose(grids["carry"], grids["reset"])  # the grid reads the raw sigma
+    # Observed or not (the interface's controller reads the grid too), the raw sigma is carried.
+    unobserved = rl_envs.HexapodGoalEnv("affordance", task.physics, proposer=proposer)
+    after = jax.jit(unobserved.step)(jax.jit(unobserved.reset)(jax.random.PRNGKey(0)), action)
+    np.testing.assert_array_equal(after.pipeline_state.raw_sigma, carried)
     # An episode starts from the rest state's raw sigma.
     np.testing.assert_array_equal(first.pipeline_state.raw_sigma, reset)
 
@@ -263,6 +267,13 @@ def test_ppo_runs_and_writes_the_results(hexapod_setup, tmp_path):
         assert f"| interface, {grid_name.replace('_', ' ')} (no learning) |" in rl_results.table(
             metrics
         )
+    # Its physics: the episodes' time points, and for "disc" goals the true grid measured once.
+    played = 200 * config.interface_episodes * config.episode_length
+    measure = 200 * proposer.model.grid.shape[0] * config.episode_length
+    assert metrics["interface"]["predicted_grid"]["physics_steps"] == played
+    assert metrics["interface"]["measured_grid"]["physics_steps"] == played + (
+        measure if config.goal_source == "disc" else 0
+    )
     # Same seed, same result.
     rl.run(config, tmp_path / "b", proposer)
     (repeat,) = json.loads((tmp_path / "b" / "history.json").read_text())["affordance"]

@@ -378,12 +378,16 @@ def interface_reference(
     """
     if config.interface_episodes == 0:
         return None
+    num_grid = proposer.model.grid.shape[0]
+    # Physics steps of the episodes' env steps; the reacher's measured grid adds G reaches per
+    # step, the hexapod's is measured once (here for "disc" goals; "grid" goals' is the task's).
+    steps = config.interface_episodes * config.episode_length * config.physics_steps_per_env_step
+    measure_steps = steps * num_grid if config.robot == "reacher" else 0
     if config.robot == "hexapod" and task.grid_outcomes is None:  # the measured grid, from rest
         outcomes = rl_envs.hexapod_grid_outcomes(task.physics, proposer, config.episode_length)
         task = task._replace(grid_outcomes=outcomes)
-    # observe_grid: the hexapod env carries the raw sigma (its observation is not read here).
-    observing = dataclasses.replace(config, observe_grid=True)
-    _, env = make_envs(observing, task, "affordance", proposer)
+        measure_steps = num_grid * config.episode_length * config.physics_steps_per_env_step
+    _, env = make_envs(config, task, "affordance", proposer)
     key = jax.random.fold_in(jax.random.key(config.seed), 23)
     keys = jax.random.split(key, config.interface_episodes)
     reference = {}
@@ -393,6 +397,7 @@ def interface_reference(
             "success_rate": float(np.mean(episodes["success"])),
             "final_distance_mean": float(np.mean(episodes["final_distance"])),
             "episodes": config.interface_episodes,
+            "physics_steps": steps + (measure_steps if measured else 0),
         }
     return reference
 

@@ -303,8 +303,8 @@ class HexapodTask:
       distance: [] the body's distance to the goal now.
       t: [] int32 time points done.
       raw_sigma: [24] (or [30]) the predictor's raw sigma the predicted grid imagines from: the
-        rest state's, or with the proposer's ``sigma`` "carry" (and ``observe_grid``) stepped
-        once per time point from the true state with the coefficients executed there.
+        rest state's, or with the proposer's ``sigma`` "carry" stepped once per time point from
+        the true state with the coefficients executed there.
     """
 
     physics: object
@@ -399,8 +399,8 @@ class HexapodGoalEnv(brax_base.Env):
 
     def interface_grid(self, task: HexapodTask, measured: bool = False) -> jax.Array:
         """[G, 2] the grid policies' final displacements from the start: imagined by the
-        predictor from the current state for the time points left (the raw sigma carried only
-        with ``observe_grid``), or ``measured``, the TRUE outcome grid from rest
+        predictor from the current state for the time points left (from the raw sigma the
+        proposer's ``sigma`` says), or ``measured``, the TRUE outcome grid from rest
         (``grid_outcomes``)."""
         if measured:
             if self.grid_outcomes is None:
@@ -426,7 +426,7 @@ class HexapodGoalEnv(brax_base.Env):
 
     def _carried_sigma(self, task: HexapodTask, coefficients: jax.Array) -> jax.Array:
         """The raw sigma after ``coefficients`` from the task's true state (HexapodTask)."""
-        if not (self.observe_grid and self.proposer.sigma == "carry"):
+        if self.proposer is None or self.proposer.sigma == "reset":
             return task.raw_sigma
         step = control.make_sigma_step(self.proposer.model)
         sensors = self._sensors(task.physics)

@@ -152,8 +152,9 @@ def table(metrics: dict) -> str:
             f"| {m['wall_clock_s_mean']:.0f} |"
         )
     for name, m in (metrics.get("interface") or {}).items():
+        steps = f"{m['physics_steps']:,}" if "physics_steps" in m else ""  # older records: none
         lines.append(
             f"| interface, {name.replace('_', ' ')} (no learning) | | {m['success_rate']:.3f} | | "
-            f"{m['final_distance_mean']:.3f} | | | |"
+            f"{m['final_distance_mean']:.3f} | {steps} | | |"
         )
     return "\n".join(lines)
