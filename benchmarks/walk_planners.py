@@ -8,8 +8,11 @@ from fresh policies (``restart``), the learned planner corrected by its error on
 ``measured_x2``'s omega held for all time points but the last, which the learned planner
 re-plans (``measured_then_learned_x2``), over 20 and 100 targets, and the true planner (MJX
 forks) over 20. The planners that use the predictor start each re-plan from its raw sigma as
-the run's ``walk_sigma`` says (``--sigma`` chooses: "reset" or "carry", control.py). Writes
-{mode_targets: median, mean, p90, max, targets, seconds, sigma} as JSON.
+the run's ``walk_sigma`` says (``--sigma`` chooses: "reset" or "carry", control.py). Each
+lattice's actual map is measured once (control.measured_map) and shared by the planners that read
+it. Writes {mode_targets: median, mean, p90, max, targets, seconds, map_seconds, sigma} as JSON:
+``seconds`` the walks, ``map_seconds`` the one measuring of the map the planner reads (the same
+for the planners that share it; 0 for the grid itself, which the targets are drawn from).
 
 Example (the GPU run recorded in results/hexapod-paper/walk_planners.json):
   mjx-affordance train hexapod --preset paper --out runs/hx
@@ -48,6 +51,7 @@ def main(run_dir: str, out: str, modes=None, sizes=(20, 100), sigma=None) -> dic
     sim = hexapod_sim.HexapodSimulator(config, model.nets.proposer.apply, model.grid)
     outcome = sim.grid_outcomes(params["proposer"], config.horizon)
     key = jax.random.key(123)
+    maps = {None: (outcome["displacement"], 0.0)}  # measure_side: (actual map, seconds)
     results = {}
     for n in sizes:
         targets = control.random_grid_targets(
@@ -56,10 +60,17 @@ def main(run_dir: str, out: str, modes=None, sizes=(20, 100), sigma=None) -> dic
         for name, kwargs in MODES:
             if (name == "true" and n > 20) or (modes and name not in modes):
                 continue
-            start = time.perf_counter()
-            kwargs = dict(kwargs)
+            kwargs, map_seconds = dict(kwargs), 0.0
             if "fine" in kwargs:
                 kwargs["measure_side"] = control.refined_side(config.grid_side, kwargs.pop("fine"))
+            if kwargs.get("planner") in ("measured", "corrected", "measured_then_learned"):
+                side = kwargs.get("measure_side")
+                if side not in maps:
+                    start = time.perf_counter()
+                    measured = control.measured_map(config, model, params, sim, side)
+                    maps[side] = (jax.block_until_ready(measured), time.perf_counter() - start)
+                kwargs["measured"], map_seconds = maps[side]
+            start = time.perf_counter()
             walk = control.walk_to_targets(
                 config, model, params, sim, targets, sigma=sigma, **kwargs
             )
@@ -71,6 +82,7 @@ def main(run_dir: str, out: str, modes=None, sizes=(20, 100), sigma=None) -> dic
                 "max": float(np.max(error)),
                 "targets": n,
                 "seconds": time.perf_counter() - start,
+                "map_seconds": map_seconds,
                 "sigma": sigma,
             }
             print(name, n, results[f"{name}_{n}"], flush=True)

@@ -233,6 +233,7 @@ def test_walk_benchmarks_agree_at_their_ends(full_run, tmp_path):
         str(out), str(tmp_path / "variants.json"), (2,), (3,)
     )
     assert json.loads((tmp_path / "variants.json").read_text()) == variants
+    assert planners["continue_2"]["map_seconds"] == 0 < planners["measured_x2_2"]["map_seconds"]
     assert set(variants) == {
         "lattice_3_continue_2", "lattice_3_restart_2", *(f"hold_{k}_2" for k in range(horizon + 1))
     }  # fmt: skip
