@@ -10,7 +10,7 @@ import numpy as np
 import optax
 import pytest
 
-from mjx_affordance import ablation, configs, rollouts, training
+from mjx_affordance import ablation, ablation_results, configs, rollouts, training
 from mjx_affordance.envs import reacher
 
 
@@ -62,8 +62,8 @@ def test_a_run_of_the_other_robot_is_refused_before_compiling(tmp_path):
 
 def test_summaries_mean_and_sample_std():
     # Seeds 2 and 4: mean 3, sample std sqrt(((2-3)^2 + (4-3)^2) / (2 - 1)) = sqrt(2).
-    np.testing.assert_allclose(ablation.mean_std([2.0, 4.0])["std"], np.sqrt(2.0))
-    assert ablation.mean_std([5.0]) == {"mean": 5.0, "std": 0.0, "per_seed": [5.0]}
+    np.testing.assert_allclose(ablation_results.mean_std([2.0, 4.0])["std"], np.sqrt(2.0))
+    assert ablation_results.mean_std([5.0]) == {"mean": 5.0, "std": 0.0, "per_seed": [5.0]}
     history = {
         "true": {"grad_norm": [[1.0, 3.0], [2.0, 2.0]], "true_min_spacing": [[0, 1], [0, 3]]}
     }
@@ -77,12 +77,12 @@ def test_summaries_mean_and_sample_std():
             {"free_min_spacing": 2.0, "evaluation_sim": "x"},
         ]
     }
-    summary = ablation.summarise(runs, history, timings, [0, 1])["true"]
+    summary = ablation_results.summarise(runs, history, timings, [0, 1])["true"]
     assert summary["free_min_spacing"]["mean"] == 1.5 and "evaluation_sim" not in summary
     assert summary["final_true_min_spacing"]["per_seed"] == [1.0, 3.0]
     assert summary["grad_norm_median"]["per_seed"] == [2.0, 2.0]
     assert summary["physics_steps"] == 200 and summary["skipped_updates"] == [0, 1]
-    text = ablation.table(
+    text = ablation_results.table(
         {"robot": "reacher", "per_mode": {"true": summary}}, ("free_min_spacing",)
     )
     assert text.splitlines()[2].startswith("| true | 1.5 ± 0.71 | 0/1 | 200 |")
@@ -172,7 +172,7 @@ def test_a_killed_ablation_keeps_its_finished_modes_and_resumes(tmp_path, monkey
     state = {"params": {"predictor": None}}
     monkeypatch.setattr(ablation.pipeline, "load_run", lambda run_dir: (tiny.config, None, state))
     monkeypatch.setattr(ablation, "_Reacher", lambda *args: tiny)
-    monkeypatch.setattr(ablation, "_versions", lambda: {})
+    monkeypatch.setattr(ablation_results, "versions", lambda: {})
     config = ablation.AblationConfig(modes=("learned", "hybrid"), seeds=2, steps=2, eval_every=1)
     out, run_dir = tmp_path / "out", tmp_path / "run"
 

@@ -175,7 +175,7 @@ def _export(args: Export) -> None:
 
 
 def _ablate(args: Ablate) -> None:
-    from mjx_affordance import ablation
+    from mjx_affordance import ablation, ablation_results
 
     fields = {"robot": args.robot}
     for name in ("seeds", "steps"):
@@ -193,7 +193,7 @@ def _ablate(args: Ablate) -> None:
     summary = ablation.run(
         config, args.out, args.run, args.preset, resume=args.resume, overwrite=args.overwrite
     )
-    print(ablation.table(summary))
+    print(ablation_results.table(summary))
     print(f"metrics, curves and spread_vs_updates.png in {args.out}")
 
 
