@@ -63,7 +63,7 @@ def main(run_dir: str, out: str, modes=None, sizes=(20, 100), sigma=None) -> dic
             kwargs, map_seconds = dict(kwargs), 0.0
             if "fine" in kwargs:
                 kwargs["measure_side"] = control.refined_side(config.grid_side, kwargs.pop("fine"))
-            if kwargs.get("planner") in ("measured", "corrected", "measured_then_learned"):
+            if kwargs.get("planner") in control.MAP_PLANNERS:
                 side = kwargs.get("measure_side")
                 if side not in maps:
                     start = time.perf_counter()

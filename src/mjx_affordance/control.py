@@ -63,6 +63,7 @@ Sigma = configs.WalkSigma
 SIGMAS = get_args(configs.WalkSigma)
 Planner = Literal["learned", "true", "measured", "corrected", "measured_then_learned"]
 PLANNERS = get_args(Planner)
+MAP_PLANNERS = ("measured", "corrected", "measured_then_learned")  # they read the actual map
 
 
 def make_planner(
@@ -257,7 +258,7 @@ def walk_to_targets(
             f"hold is for the measured_then_learned planner, 0..{config.horizon} time points; got "
             f"{hold!r} with planner {planner!r}"
         )
-    reads_map = measures or planner == "corrected"
+    reads_map = planner in MAP_PLANNERS
     side = model.side if measure_side is None else measure_side  # of the grid that is inverted
     if measured is not None and (not reads_map or tuple(measured.shape) != (side * side, 2)):
         raise ValueError(
