@@ -331,8 +331,12 @@ def make_task(config: RLConfig, proposer: rl_envs.Proposer | None) -> Task:
     if config.goal_source != "grid":
         return Task(physics, None, None, None, 0)
     outcomes = rl_envs.hexapod_grid_outcomes(physics, proposer, config.episode_length)
-    steps = proposer.model.grid.shape[0] * config.episode_length * HC.N_SUBSTEPS
-    return Task(physics, None, None, outcomes, steps)
+    return Task(physics, None, None, outcomes, _grid_outcome_steps(config, proposer))
+
+
+def _grid_outcome_steps(config: RLConfig, proposer: rl_envs.Proposer) -> int:
+    """Physics steps of the hexapod's true outcome grid (rl_envs.hexapod_grid_outcomes)."""
+    return proposer.model.grid.shape[0] * config.episode_length * config.physics_steps_per_env_step
 
 
 def make_envs(
@@ -378,15 +382,14 @@ def interface_reference(
     """
     if config.interface_episodes == 0:
         return None
-    num_grid = proposer.model.grid.shape[0]
     # Physics steps of the episodes' env steps; the reacher's measured grid adds G reaches per
     # step, the hexapod's is measured once (here for "disc" goals; "grid" goals' is the task's).
     steps = config.interface_episodes * config.episode_length * config.physics_steps_per_env_step
-    measure_steps = steps * num_grid if config.robot == "reacher" else 0
+    measure_steps = steps * proposer.model.grid.shape[0] if config.robot == "reacher" else 0
     if config.robot == "hexapod" and task.grid_outcomes is None:  # the measured grid, from rest
         outcomes = rl_envs.hexapod_grid_outcomes(task.physics, proposer, config.episode_length)
         task = task._replace(grid_outcomes=outcomes)
-        measure_steps = num_grid * config.episode_length * config.physics_steps_per_env_step
+        measure_steps = _grid_outcome_steps(config, proposer)
     _, env = make_envs(config, task, "affordance", proposer)
     key = jax.random.fold_in(jax.random.key(config.seed), 23)
     keys = jax.random.split(key, config.interface_episodes)
