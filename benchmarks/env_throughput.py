@@ -39,7 +39,6 @@ import datetime
 import faulthandler
 import functools
 import importlib
-import importlib.metadata
 import json
 import os
 import re
@@ -62,7 +61,6 @@ from mjx_affordance import platform
 
 ROBOTS = ("reacher", "hexapod")
 IMPLS = ("mjx-env", "mjx-raw", "mjx-testspeed", "c-rollout", "c-1thread")
-_VERSIONED = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "jax-cuda12-plugin", "jax-cuda13-plugin")
 # C rollouts run in chunks of this many worlds, to bound the [worlds, steps, state] output.
 _C_CHUNK = 2048
 
@@ -414,12 +412,6 @@ def _cpu_model() -> str:
 
 def environment() -> dict:
     """Device, versions, command line, date."""
-    versions = {}
-    for name in _VERSIONED:
-        try:
-            versions[name] = importlib.metadata.version(name)
-        except importlib.metadata.PackageNotFoundError:
-            pass
     device = jax.devices()[0]
     return {
         "device": device.device_kind,
@@ -427,7 +419,7 @@ def environment() -> dict:
         "device_count": jax.device_count(),
         "cpu": _cpu_model(),
         "cpu_count": len(os.sched_getaffinity(0)),
-        "versions": versions,
+        "versions": platform.versions(),
         "python": sys.version.split()[0],
         "xla_flags": os.environ.get("XLA_FLAGS", ""),
         "command": " ".join([os.path.basename(sys.executable), *sys.argv]),

@@ -61,10 +61,10 @@ def main() -> None:
     platform.configure()
     import jax
 
-    from mjx_affordance import rl, rl_results
+    from mjx_affordance import rl
 
     overrides = rl.parse_overrides(tuple(args.set))
-    result = {"device": jax.devices()[0].device_kind, "versions": rl_results.versions()}
+    result = {"device": jax.devices()[0].device_kind, "versions": platform.versions()}
     rows = []
     for robot in args.robots:
         for row in measure(robot, args.spaces, args.preset, args.training_steps, overrides):

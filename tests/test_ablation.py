@@ -172,7 +172,6 @@ def test_a_killed_ablation_keeps_its_finished_modes_and_resumes(tmp_path, monkey
     state = {"params": {"predictor": None}}
     monkeypatch.setattr(ablation.pipeline, "load_run", lambda run_dir: (tiny.config, None, state))
     monkeypatch.setattr(ablation, "_Reacher", lambda *args: tiny)
-    monkeypatch.setattr(ablation_results, "versions", lambda: {})
     config = ablation.AblationConfig(modes=("learned", "hybrid"), seeds=2, steps=2, eval_every=1)
     out, run_dir = tmp_path / "out", tmp_path / "run"
 

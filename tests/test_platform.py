@@ -42,3 +42,12 @@ def test_cpu_flag_is_skipped_with_a_gpu_plugin(monkeypatch):
     monkeypatch.setenv("XLA_FLAGS", "")
     platform.configure()
     assert platform.CPU_XLA_FLAG not in platform.os.environ["XLA_FLAGS"]
+
+
+def test_versions_names_the_installed_packages_and_leaves_out_the_rest():
+    found = platform.versions(("jax", "mujoco-mjx", "no-such-package"))
+    assert found == {
+        "jax": jax.__version__,
+        "mujoco-mjx": platform.importlib.metadata.version("mujoco-mjx"),
+    }
+    assert set(platform.versions()) <= set(platform.RECORDED_PACKAGES)

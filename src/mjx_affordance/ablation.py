@@ -46,6 +46,7 @@ from mjx_affordance import (
     losses,
     metrics,
     pipeline,
+    platform,
     rollouts,
     training,
 )
@@ -603,7 +604,8 @@ def _write(out: pathlib.Path, ablation: AblationConfig, run_dir, robot, records:
         "seed_batching": seed_batching(ablation),
         "ablation": ablation.to_dict(),
         "run_config": json.loads(robot.config.to_json()),
-        "versions": ablation_results.versions(),
+        "versions": platform.versions()
+        | {"device": jax.devices()[0].device_kind, "backend": jax.default_backend()},
         "per_mode": ablation_results.summarise(
             {mode: records[mode]["metrics"] for mode in done},
             history,

@@ -4,7 +4,6 @@ docstring lists the files)."""
 
 import pathlib
 
-import jax
 import numpy as np
 
 
@@ -112,12 +111,3 @@ def _band(ax, x, values: np.ndarray, label: str) -> None:
     mean, std = _nan_reduce(np.nanmean, values), _nan_reduce(np.nanstd, values)
     (line,) = ax.plot(x, mean, label=label)
     ax.fill_between(x, mean - std, mean + std, color=line.get_color(), alpha=0.2)
-
-
-def versions() -> dict:
-    """Versions of the packages that shape the numbers, and the device that ran them."""
-    import importlib.metadata as md
-
-    return {
-        name: md.version(name) for name in ("jax", "jaxlib", "mujoco", "mujoco-mjx", "flax")
-    } | {"device": jax.devices()[0].device_kind, "backend": jax.default_backend()}

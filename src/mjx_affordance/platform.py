@@ -13,6 +13,12 @@ import warnings
 # on the CPU; without them, milliseconds (tests/test_platform.py keeps this measured).
 CPU_XLA_FLAG = "--xla_cpu_use_fusion_emitters=false"
 
+# The packages whose versions shape recorded numbers (those not installed are left out).
+RECORDED_PACKAGES = (
+    "jax", "jaxlib", "jax-cuda12-plugin", "jax-cuda13-plugin", "mujoco", "mujoco-mjx", "brax",
+    "flax", "optax",
+)  # fmt: skip
+
 
 def _backends_started() -> bool:
     xla_bridge = sys.modules.get("jax._src.xla_bridge")
@@ -52,3 +58,14 @@ def configure(*, compilation_cache: str | None = None) -> None:
         jax.config.update("jax_compilation_cache_dir", compilation_cache)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
+
+
+def versions(names: tuple[str, ...] = RECORDED_PACKAGES) -> dict[str, str]:
+    """The installed versions of ``names``, by name; packages not installed are left out."""
+    found = {}
+    for name in names:
+        try:
+            found[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            pass
+    return found

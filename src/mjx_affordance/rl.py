@@ -32,7 +32,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_affordance import configs, data, hexapod_sim, rl_envs, rl_physics, rl_results
+from mjx_affordance import configs, data, hexapod_sim, platform, rl_envs, rl_physics, rl_results
 from mjx_affordance.envs import hexapod
 from mjx_affordance.envs import hexapod_constants as HC
 from mjx_affordance.envs import reacher_constants as RC
@@ -558,7 +558,7 @@ def run(
         "task_physics_steps": task.task_physics_steps,
         "sim_backend": task.physics.backend,
         "device": jax.devices()[0].device_kind,
-        "versions": rl_results.versions(),
+        "versions": platform.versions(),
         "proposer": proposer_source,
         "action_spaces": {
             space: rl_results.summarise(r, config.target_success_rate) for space, r in runs.items()

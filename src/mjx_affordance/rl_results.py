@@ -6,7 +6,6 @@ history.json: {action space: [one run per seed: {"seed", "env_steps", "physics_s
 the summary of :func:`summarise` (keys documented in the README).
 """
 
-import importlib.metadata
 import json
 import pathlib
 
@@ -102,12 +101,6 @@ def summarise(runs: list[dict], target: float) -> dict:
         "wall_clock_s_per_seed": [r["wall_clock_s"] for r in runs],
         "env_steps_per_s_mean": _mean_or_none([r["env_steps_per_s"] for r in runs]),
     }
-
-
-def versions() -> dict:
-    """Versions of the packages that shape the numbers."""
-    names = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "brax", "flax", "optax")
-    return {n: importlib.metadata.version(n) for n in names}
 
 
 def plot_learning_curves(history: dict, path: pathlib.Path, target: float) -> pathlib.Path:
