@@ -253,15 +253,11 @@ class ReacherGoalEnv(brax_base.Env):
         """[G, 3] the tips of the proposer's grid actions in the episode's scene: predicted by
         its predictor, or ``measured`` (G reaches of the true physics)."""
         model, params = self.proposer.model, self.proposer.params
-        angles = jax.vmap(lambda omega: _proposer_angles(self.proposer, task.features, omega))(
-            model.grid
-        )
+        angles = training.grid_actions(model, params["proposer"], task.features)
         if measured:
             return jax.vmap(self.physics.reach, in_axes=(None, 0))(task.scene, angles)
-        predict = lambda a: model.nets.predictor.apply(
-            params["predictor"]["predictor"], task.features, a
-        )
-        return jax.vmap(predict)(angles)[:, training.TIP]
+        predict = jax.vmap(model.nets.predictor.apply, in_axes=(None, None, 0))
+        return predict(params["predictor"]["predictor"], task.features, angles)[:, training.TIP]
 
     def step(self, state: brax_base.State, action: jax.Array) -> brax_base.State:
         task = state.pipeline_state

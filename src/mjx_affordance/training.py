@@ -66,6 +66,13 @@ def predict(model: ReacherModel, predictor_params: Params, image, action, key=No
     return model.nets.predictor.apply(predictor_params["predictor"], feats, action, key=pred_key)
 
 
+def grid_actions(model: ReacherModel, proposer_params: Params, feats: jax.Array) -> jax.Array:
+    """The proposer's actions [G, 8] for every grid point, from ONE scene's encoder features [F]."""
+    return jax.vmap(model.nets.proposer.apply, in_axes=(None, None, 0))(
+        proposer_params, feats, model.grid
+    )
+
+
 def propose_grid(model: ReacherModel, params: dict, image: jax.Array) -> jax.Array:
     """The proposer's actions for every grid point, for ONE image: [G, 8].
 
@@ -73,10 +80,7 @@ def propose_grid(model: ReacherModel, params: dict, image: jax.Array) -> jax.Arr
     the features are computed from ``stop_gradient`` of the encoder parameters.
     """
     encoder_params = jax.lax.stop_gradient(params["predictor"])
-    feats = features(model, encoder_params, image)
-    return jax.vmap(model.nets.proposer.apply, in_axes=(None, None, 0))(
-        params["proposer"], feats, model.grid
-    )
+    return grid_actions(model, params["proposer"], features(model, encoder_params, image))
 
 
 def predicted_grid(model: ReacherModel, params: dict, image: jax.Array) -> jax.Array:
