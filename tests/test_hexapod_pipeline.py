@@ -16,14 +16,16 @@ from mjx_affordance import (
     evaluation,
     hexapod_pipeline,
     hexapod_sim,
+    hexapod_training,
     networks,
     pipeline,
 )
 
 
 def tiny_config(**overrides) -> configs.HexapodConfig:
-    # Two cycles so that the proposer-data collection and the later-cycle schedule run too.
-    return configs.hexapod_config("tiny", **{"max_cycles": 2, "proposer_steps": 300, **overrides})
+    # Two cycles so that the proposer and walk data collection and the later-cycle schedule run too.
+    defaults = {"max_cycles": 2, "proposer_steps": 300, "walk_playouts_per_cycle": 20}
+    return configs.hexapod_config("tiny", **{**defaults, **overrides})
 
 
 @pytest.fixture(scope="module")
@@ -39,7 +41,11 @@ def test_tiny_cycles_run_end_to_end(full_run):
     history = json.loads((out / "history.json").read_text())
     assert [h["stage"] for h in history] == [0, 1]  # no agreement at 1e-9: max_cycles
     assert history[0]["dataset_size"] == config.random_playouts
-    assert history[1]["dataset_size"] == config.random_playouts + config.proposer_playouts_per_cycle
+    later = config.proposer_playouts_per_cycle + config.walk_playouts_per_cycle
+    assert history[1]["dataset_size"] == config.random_playouts + later
+    assert "walk_data_error_median" not in history[0]
+    assert np.isfinite(history[1]["walk_data_error_median"])
+    assert len(history[1]["walk_data_error_median_per_leg"]) == 2  # legs of 2 and 1 time points
     first = history[0]
     assert first["predictor_train_nll"][-1] < first["predictor_train_nll"][0]
     assert first["predictor_lr"][0] == config.predictor_lr
@@ -212,6 +218,35 @@ def test_walk_carries_the_predictors_raw_sigma(full_run):
         control.walk_to_targets(config, model, params, sim, target, sigma="keep")
 
 
+def test_walk_playouts_are_the_controllers_own_walks(full_run):
+    """A walk playout's first leg is walk_to_targets' learned walk to its target (noise 0), its
+    later legs start from where the last ended, and noise moves each action by at most n."""
+    out, _ = full_run
+    config, experiment, state = pipeline.load_run(out)
+    model, params = experiment.model, state["params"]
+    sim = hexapod_sim.make_simulator(config, model.nets.proposer.apply, model.grid, batch=3)
+    planner = control.batched_planner(config, model, config.walk_replan, config.walk_sigma)
+    key = jax.random.key(5)
+    walks = control.walk_playouts(config, model, params, sim, key, planner, noise=0.0)
+    length, horizon, s = config.playout_length, config.horizon, config.state_size
+    assert walks["starts"].shape == (3, s) and np.all(np.asarray(walks["starts"][:, :2]) == 0)
+    assert walks["actions"].shape == (3, length, 36) and walks["states"].shape == (3, length, s)
+    assert walks["targets"].shape == (3, 2, 2) and walks["error"].shape == (3, 2)
+    walk = control.walk_to_targets(config, model, params, sim, walks["targets"][:, 0])
+    first = np.asarray(hexapod_training.displacement(walks["states"][:, :horizon], walks["starts"]))
+    np.testing.assert_allclose(first, walk["path"][:, 1:], atol=1e-4)
+    np.testing.assert_allclose(walks["error"][:, 0], walk["error"], atol=1e-4)
+    # The second leg's error is measured from where the first leg ended.
+    moved = first[:, -1] + np.asarray(walks["targets"][:, 1])
+    last = np.asarray(hexapod_training.displacement(walks["states"][:, -1], walks["starts"]))
+    np.testing.assert_allclose(np.linalg.norm(last - moved, axis=-1), walks["error"][:, 1],
+                               atol=1e-4)  # fmt: skip
+    noisy = control.walk_playouts(config, model, params, sim, key, planner, noise=0.05)
+    np.testing.assert_allclose(noisy["targets"][:, 0], walks["targets"][:, 0], atol=1e-6)
+    change = np.abs(np.asarray(noisy["actions"][:, 0] - walks["actions"][:, 0]))
+    assert 0 < change.max() <= 0.05 + 1e-6
+
+
 def _benchmark(name: str):
     """A script of benchmarks/ as a module."""
     path = pathlib.Path(__file__).parents[1] / "benchmarks" / f"{name}.py"
@@ -275,6 +310,7 @@ def test_velocity_sensors_run_end_to_end(tmp_path):
         ("predictor_mid_starts", -0.5, r"predictor_mid_starts must be in \[0, 1\]"),
         ("nll_form", "gauss", "nll_form must be one of"),
         ("test_size", 0, "test_size must be an integer >= 1"),
+        ("walk_playouts_per_cycle", -1, "walk_playouts_per_cycle must be an integer >= 0"),
         ("walk_replan", "jump", "walk_replan must be one of"),
         ("walk_sigma", "keep", "walk_sigma must be one of"),
         ("sensor_velocity", 1, "sensor_velocity must be a bool"),

@@ -111,7 +111,7 @@ _SCRIPT = textwrap.dedent(
         # Stage 0 without its agreement check (another physics program, on the G = 9 grid).
         state = hexapod.initial_state()
         hexapod.compile(state)
-        state = hexapod._collect(0, state, jax.random.fold_in(key, 1))
+        state, _ = hexapod._collect(0, state, jax.random.fold_in(key, 1))
         state, log = hexapod._train_predictor(0, state, jax.random.fold_in(key, 2), progress)
         state, more = hexapod._train_proposer(0, state, jax.random.fold_in(key, 3), progress)
         log.update(more)

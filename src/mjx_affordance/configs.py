@@ -210,6 +210,11 @@ class HexapodConfig:
     # omega ~ U(-1, 1)^2 (hexapod_sim.playout_omegas): data from the states a re-planning walk
     # visits. 0: every playout holds its grid point (the original).
     omega_switch_prob: float = 0.0
+    # Per cycle after the first, playouts of the walking controller itself (control.walk_playouts):
+    # the learned planner re-plans through the current predictor from the true state every time
+    # point, towards targets drawn from the grid it predicts, plus proposer_noise: the states and
+    # edge omegas of the walks that are evaluated, which grid playouts rarely visit. 0: none.
+    walk_playouts_per_cycle: int = 0
     collect_batch: int = 1000  # worlds per MJX call
     # Physics (hexapod_sim.make_simulator): "mjx", "mujoco" (C MuJoCo's threaded rollout, float64;
     # several times faster than MJX on a CPU, no physics compiles) or "auto" (mujoco on a CPU).
@@ -282,8 +287,8 @@ class HexapodConfig:
             "checkpoint_keep", "max_cycles",
         ):  # fmt: skip
             _at_least(self, name, 1)
-        for name in ("proposer_playouts_per_cycle", "predictor_epochs", "proposer_steps",
-                     "min_cycles"):  # fmt: skip
+        for name in ("proposer_playouts_per_cycle", "walk_playouts_per_cycle", "predictor_epochs",
+                     "proposer_steps", "min_cycles"):  # fmt: skip
             _at_least(self, name, 0)
         for name in ("random_action_scale", "predictor_lr", "predictor_lr_late", "proposer_lr",
                      "softmin_temperature", "grad_clip", "coverage_cell", "residual_scale",
@@ -328,7 +333,8 @@ class HexapodConfig:
     @property
     def capacity(self) -> int:
         """Total playouts the experience dataset will hold."""
-        return self.random_playouts + self.max_cycles * self.proposer_playouts_per_cycle
+        per_cycle = self.proposer_playouts_per_cycle + self.walk_playouts_per_cycle
+        return self.random_playouts + self.max_cycles * per_cycle
 
     @property
     def state_size(self) -> int:

@@ -56,6 +56,7 @@ import numpy as np
 
 from mjx_affordance import configs, grid, hexapod_sim, hexapod_training, networks
 from mjx_affordance.envs import hexapod
+from mjx_affordance.envs import hexapod_constants as HC
 
 Replan = configs.WalkReplan
 REPLANS = get_args(configs.WalkReplan)
@@ -311,4 +312,81 @@ def walk_to_targets(
         "error": np.linalg.norm(reached - np.asarray(targets), axis=-1),
         "path": path,
         "omegas": np.stack(omegas, axis=1),
+    }
+
+
+def walk_playouts(
+    config: configs.HexapodConfig,
+    model: hexapod_training.HexapodModel,
+    params: dict,
+    sim: hexapod_sim.HexapodSimulator,
+    key: jax.Array,
+    planner: tuple[Callable, Callable] | None = None,
+    noise: float | None = None,
+) -> dict:
+    """B = ``sim.batch`` playouts of the walking controller itself, from the rest state: the
+    data of ``config.walk_playouts_per_cycle`` (the controller's own walks, as DAgger collects a
+    learner's own trajectories).
+
+    A playout is legs of ``horizon`` time points (the last one shorter if ``playout_length`` is
+    not a multiple). At a leg's start, from the state reached, a target is drawn: the grid the
+    predictor imagines over the leg's time points, interpolated at a fresh omega ~ U(-1, 1)^2
+    (a target the current model believes reachable). Then the learned planner (``walk_replan``
+    in the leg's frame, the raw sigma by ``walk_sigma``, carried across legs) re-plans from the
+    true state every time point, as :func:`walk_to_targets`' learned planner, and executes its
+    action plus U(-n, n) per coefficient.
+
+    Args:
+      planner: ``batched_planner(config, model, config.walk_replan, config.walk_sigma)``, made
+        once so that repeated calls reuse its programs; default: made here.
+      noise: n; default ``config.proposer_noise``.
+
+    Returns:
+      {"starts": [B, S] (xy = 0), "actions": [B, L, 36] executed (noise included), "states":
+       [B, L, S] after each time point, relative to the start (the layout of
+       ``sim.proposer_playouts``), "targets": [B, legs, 2] each leg's target (a displacement from
+       the leg's start), "error": [B, legs] the leg's distance from it}.
+    """
+    n = sim.batch
+    length, horizon = config.playout_length, config.horizon
+    noise = config.proposer_noise if noise is None else noise
+    plan_all, carry = planner or batched_planner(
+        config, model, config.walk_replan, config.walk_sigma
+    )
+    target_key, omega_key, noise_key = jax.random.split(key, 3)
+    shape = (n, length, HC.ACTION_SIZE)
+    noises = noise * jax.random.uniform(noise_key, shape, minval=-1.0, maxval=1.0)
+    rest = jnp.asarray(sim.start_state)
+    data = sim.start_batch(n)
+    state = sim.sensors(data)
+    raw_sigma = jnp.full_like(state, networks.INITIAL_RAW_SIGMA)
+    interpolate = jax.vmap(
+        lambda g, o: grid.bilinear_outcome(g, o, model.side, symmetric=model.symmetric)
+    )
+    actions, states, leg_targets, errors = [], [], [], []
+    for leg_start in range(0, length, horizon):
+        leg = min(horizon, length - leg_start)
+        origin = state
+        _, _, imagined = plan_all(params, state, origin, jnp.zeros((n, 2)), leg, raw_sigma)
+        omegas = jax.random.uniform(
+            jax.random.fold_in(omega_key, leg_start), (n, 2), minval=-1.0, maxval=1.0
+        )
+        targets = interpolate(imagined, omegas)
+        for t in range(leg):
+            _, action, _ = plan_all(params, state, origin, targets, leg - t, raw_sigma)
+            action = action + noises[:, leg_start + t]
+            raw_sigma = carry(params, state, origin, raw_sigma, action)
+            data, state = sim.step(data, action)
+            actions.append(action)
+            states.append(hexapod.relative_sensors(state, rest))
+        reached = hexapod_training.displacement(state, origin)
+        leg_targets.append(targets)
+        errors.append(jnp.linalg.norm(reached - targets, axis=-1))
+    starts = jnp.broadcast_to(hexapod.relative_sensors(rest, rest), (n, rest.shape[-1]))
+    return {
+        "starts": starts,
+        "actions": jnp.stack(actions, axis=1),
+        "states": jnp.stack(states, axis=1),
+        "targets": jnp.stack(leg_targets, axis=1),
+        "error": jnp.stack(errors, axis=1),
     }

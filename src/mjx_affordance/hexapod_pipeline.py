@@ -2,7 +2,9 @@
 
 Stage c (a *cycle*; each ends with a checkpoint):
   collect   c = 0: ``random_playouts`` random playouts; c >= 1: ``proposer_playouts_per_cycle``
-            playouts of the proposer's policies, closed loop on the true state, plus noise
+            playouts of the proposer's policies, closed loop on the true state, plus noise, and
+            ``walk_playouts_per_cycle`` playouts of the walking controller itself
+            (control.walk_playouts)
   predictor Gaussian NLL over the playouts' unrolls (``predictor_epochs_first`` from scratch in
             cycle 0, then ``predictor_epochs``); the learning rate is annealed geometrically from
             ``predictor_lr`` to ``predictor_lr_late`` in cycle 0 and stays at the late rate after
@@ -31,6 +33,7 @@ import numpy as np
 
 from mjx_affordance import (
     configs,
+    control,
     data,
     grid,
     hexapod_sim,
@@ -42,6 +45,7 @@ from mjx_affordance import (
 from mjx_affordance.envs import hexapod
 
 _PROPOSER_CHUNK = 100  # proposer steps per compiled call (one progress update each)
+_WALK_KEY = 2**31 - 1  # folded into a collection's key for the controller's own walks
 
 
 def predictor_learning_rate(config: configs.HexapodConfig, cycle: int, epoch: int, epochs: int):
@@ -78,6 +82,7 @@ class HexapodExperiment:
         self.opt = hexapod_training.make_optimizers(config)
         self.max_stages = config.max_cycles
         self.sim = None
+        self.walk_planner = None
 
     def initial_state(self) -> dict:
         config = self.config
@@ -101,6 +106,10 @@ class HexapodExperiment:
         self.sim = hexapod_sim.make_simulator(
             config, model.nets.proposer.apply, model.grid, mesh=self.mesh
         )
+        if config.walk_playouts_per_cycle:  # jitted once, compiled on its first collection
+            self.walk_planner = control.batched_planner(
+                config, model, config.walk_replan, config.walk_sigma
+            )
         epoch = hexapod_training.make_predictor_epoch(
             model, predictor_opt, config.predictor_batch, config.nll_form, config.test_size,
             config.predictor_mid_starts,
@@ -155,26 +164,44 @@ class HexapodExperiment:
             return False
         return history[-1]["agreement"] <= self.config.agreement_tolerance
 
-    def _collect(self, stage: int, state: dict, key) -> dict:
+    def _collect(self, stage: int, state: dict, key) -> tuple[dict, dict]:
+        """The stage's playouts added to the dataset; the log of the controller's own walks."""
         config, sim = self.config, self.sim
-        n = config.random_playouts if stage == 0 else config.proposer_playouts_per_cycle
-        dataset = state["dataset"]
-        done = 0
-        while done < n:
-            chunk_key = jax.random.fold_in(key, done)
-            if stage == 0:
-                starts, actions, states = sim.random_playouts(chunk_key)
-            else:
-                starts, actions, states = sim.proposer_playouts(
-                    state["params"]["proposer"], chunk_key
-                )
-            pipeline.raise_if_not_finite({"physics states": states}, stage, "collection")
-            take = min(n - done, actions.shape[0])
-            rows = sharding.replicate((starts[:take], actions[:take], states[:take]), self.mesh)
-            dataset = data.add_playouts(dataset, *rows)
-            done += take
+        params = state["params"]
+        if stage == 0:
+            kinds = {"random": config.random_playouts}
+        else:
+            kinds = {"proposer": config.proposer_playouts_per_cycle,
+                     "walk": config.walk_playouts_per_cycle}  # fmt: skip
+        dataset, log, errors = state["dataset"], {}, []
+        for kind, n in kinds.items():
+            # The walks' keys apart from the grid playouts' (whose keys predate them).
+            kind_key = jax.random.fold_in(key, _WALK_KEY) if kind == "walk" else key
+            done = 0
+            while done < n:
+                chunk_key = jax.random.fold_in(kind_key, done)
+                if kind == "random":
+                    starts, actions, states = sim.random_playouts(chunk_key)
+                elif kind == "proposer":
+                    starts, actions, states = sim.proposer_playouts(params["proposer"], chunk_key)
+                else:
+                    walks = control.walk_playouts(
+                        config, self.model, params, sim, chunk_key, self.walk_planner
+                    )
+                    starts, actions, states = walks["starts"], walks["actions"], walks["states"]
+                pipeline.raise_if_not_finite({"physics states": states}, stage, "collection")
+                take = min(n - done, actions.shape[0])
+                rows = sharding.replicate((starts[:take], actions[:take], states[:take]), self.mesh)
+                dataset = data.add_playouts(dataset, *rows)
+                if kind == "walk":
+                    errors.append(np.asarray(walks["error"][:take]))
+                done += take
+        if errors:  # each leg's distance from the target its predicted grid promised
+            errors = np.concatenate(errors)
+            log["walk_data_error_median"] = float(np.median(errors[:, 0]))
+            log["walk_data_error_median_per_leg"] = [float(e) for e in np.median(errors, axis=0)]
         jax.block_until_ready(dataset.size)
-        return {**state, "dataset": dataset}
+        return {**state, "dataset": dataset}, log
 
     def _train_predictor(self, stage: int, state: dict, key, progress) -> tuple[dict, dict]:
         config, compiled = self.config, self.compiled
@@ -243,8 +270,9 @@ class HexapodExperiment:
     def run_stage(self, stage: int, state: dict, key, progress) -> tuple[dict, dict]:
         compiled_before = set(self.sim.compile_seconds)
         begin = time.perf_counter()
-        state = self._collect(stage, state, jax.random.fold_in(key, 1))
+        state, walk_log = self._collect(stage, state, jax.random.fold_in(key, 1))
         log = {"collect_s": time.perf_counter() - begin - self._new_compile_s(compiled_before)}
+        log.update(walk_log)
         log["dataset_size"] = int(state["dataset"].size)
         begin = time.perf_counter()
         state, predictor_log = self._train_predictor(
