@@ -213,7 +213,8 @@ class HexapodConfig:
     # Per cycle after the first, playouts of the walking controller itself (control.walk_playouts):
     # the learned planner re-plans through the current predictor from the true state every time
     # point, towards targets drawn from the grid it predicts, plus proposer_noise: the states and
-    # edge omegas of the walks that are evaluated, which grid playouts rarely visit. 0: none.
+    # edge omegas of the walks that are evaluated, which grid playouts rarely visit. 0: none (the
+    # original; runs saved before the field existed load with it); the paper preset collects 1000.
     walk_playouts_per_cycle: int = 0
     collect_batch: int = 1000  # worlds per MJX call
     # Physics (hexapod_sim.make_simulator): "mjx", "mujoco" (C MuJoCo's threaded rollout, float64;
@@ -346,7 +347,9 @@ class HexapodConfig:
 
 
 HEXAPOD_PRESETS = {
-    "paper": HexapodConfig(sensor_velocity=True, walk_sigma="carry"),
+    # The controller's own walks as data: on the CPU over 3 seeds the learned walk's median over
+    # 100 targets fell from 1.18-1.50 to 0.47-1.37 (results/hexapod-walk-data-cpu/).
+    "paper": HexapodConfig(sensor_velocity=True, walk_sigma="carry", walk_playouts_per_cycle=1000),
     # A few minutes on a 2-core CPU.
     "quick": HexapodConfig(
         sensor_velocity=True,
