@@ -347,8 +347,8 @@ class HexapodConfig:
 
 
 HEXAPOD_PRESETS = {
-    # The controller's own walks as data: on the CPU over 3 seeds the learned walk's median over
-    # 100 targets fell from 1.18-1.50 to 0.47-1.37 (results/hexapod-walk-data-cpu/).
+    # The controller's own walks as data: on the CPU (4 seeds against 3) the learned walk's median
+    # over 100 targets fell from 1.18-1.50 to 0.47-1.37 (results/hexapod-walk-data-cpu/).
     "paper": HexapodConfig(sensor_velocity=True, walk_sigma="carry", walk_playouts_per_cycle=1000),
     # A few minutes on a 2-core CPU.
     "quick": HexapodConfig(
