@@ -353,7 +353,7 @@ def walk_playouts(
     plan_all, carry = planner or batched_planner(
         config, model, config.walk_replan, config.walk_sigma
     )
-    target_key, omega_key, noise_key = jax.random.split(key, 3)
+    _, omega_key, noise_key = jax.random.split(key, 3)  # the recorded runs' three-way split
     shape = (n, length, HC.ACTION_SIZE)
     noises = noise * jax.random.uniform(noise_key, shape, minval=-1.0, maxval=1.0)
     rest = jnp.asarray(sim.start_state)
