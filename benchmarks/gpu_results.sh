@@ -65,7 +65,11 @@ for name in "$@"; do
     case $name in
     hexapod)
         # Export and walks only from a finished run (train --resume returns at once if it is).
-        stage hexapod-train 200 $mj train hexapod --preset paper --out runs/hx --resume
+        # A run already evaluated is not evaluated again: on a GPU the evaluation is not bitwise
+        # repeatable, and a second one would overwrite the run's own metrics.json.
+        evaluate=--evaluate
+        [ -f runs/hx/metrics.json ] && evaluate=--no-evaluate
+        stage hexapod-train 200 $mj train hexapod --preset paper --out runs/hx --resume $evaluate
         trained=$?
         keep runs/hx hexapod-paper  # also where the walks are written
         if ((trained == 0)); then

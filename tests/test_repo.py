@@ -49,3 +49,29 @@ def test_gpu_results_script_skips_what_its_time_limit_leaves_no_room_for(tmp_pat
         capture_output=True, text=True, cwd=tmp_path, env=env,
     )  # fmt: skip
     assert done.returncode == 2 and "unknown stage nonsense" in done.stdout
+
+
+def test_gpu_results_script_does_not_evaluate_an_evaluated_run_again(tmp_path):
+    """A second call of the hexapod stage resumes the run without re-evaluating it (a GPU's
+    evaluation is not bitwise repeatable, and it would overwrite the run's metrics.json)."""
+    fake = tmp_path / "python"
+    fake.write_text('#!/bin/sh\necho "$@" >> "$CALLS"\n')
+    fake.chmod(0o755)
+    calls = tmp_path / "calls.log"
+    env = {"PATH": "/usr/bin:/bin", "PYTHON": str(fake), "CALLS": str(calls)}
+    script = str(ROOT / "benchmarks" / "gpu_results.sh")
+
+    def train_call() -> str:
+        calls.write_text("")
+        done = subprocess.run(
+            ["bash", script, str(tmp_path / "out"), "hexapod"],
+            capture_output=True, text=True, cwd=tmp_path, env=env,
+        )  # fmt: skip
+        assert done.returncode == 0, done.stdout + done.stderr
+        (line,) = [c for c in calls.read_text().splitlines() if " train hexapod " in c]
+        return line
+
+    assert train_call().endswith("--resume --evaluate")
+    (tmp_path / "runs" / "hx").mkdir(parents=True)
+    (tmp_path / "runs" / "hx" / "metrics.json").write_text("{}")
+    assert train_call().endswith("--resume --no-evaluate")
