@@ -74,11 +74,12 @@ for name in "$@"; do
         keep runs/hx hexapod-paper  # also where the walks are written
         if ((trained == 0)); then
             [ -d runs/hx-export ] || stage hexapod-export 30 $mj export runs/hx --out runs/hx-export
-            stage hexapod-walk 60 $py benchmarks/walk_planners.py runs/hx \
+            # Minimum seconds from the H200 record: the walks took 151 s, the reset walks ~40 s.
+            stage hexapod-walk 160 $py benchmarks/walk_planners.py runs/hx \
                 "$out/hexapod-paper/walk_planners.json" --modes continue restart measured_x2 \
                 measured_then_learned_x2
             # The same learned planner with the predictor's raw sigma reset at every re-plan.
-            stage hexapod-walk-reset 30 $py benchmarks/walk_planners.py runs/hx \
+            stage hexapod-walk-reset 60 $py benchmarks/walk_planners.py runs/hx \
                 "$out/hexapod-paper/walk_planners_reset.json" --modes continue restart \
                 --sigma reset
         else
