@@ -32,22 +32,24 @@ def test_the_code_passes_the_linter():
         assert done.returncode == 0, done.stdout + done.stderr
 
 
+def _gpu_results(tmp_path, env: dict, *stages: str) -> subprocess.CompletedProcess:
+    """``benchmarks/gpu_results.sh tmp_path/out STAGES...`` run in ``tmp_path`` with ``env``."""
+    script = str(ROOT / "benchmarks" / "gpu_results.sh")
+    return subprocess.run(
+        ["bash", script, str(tmp_path / "out"), *stages],
+        capture_output=True, text=True, cwd=tmp_path, env=env,
+    )  # fmt: skip
+
+
 def test_gpu_results_script_skips_what_its_time_limit_leaves_no_room_for(tmp_path):
     """``benchmarks/gpu_results.sh`` starts no stage it has no time for; unknown stages fail."""
     env = {"PATH": "/usr/bin:/bin", "PYTHON": sys.executable, "LIMIT_S": "1"}
-    script = str(ROOT / "benchmarks" / "gpu_results.sh")
-    done = subprocess.run(
-        ["bash", script, str(tmp_path / "out"), "hexapod", "rl-reacher"],
-        capture_output=True, text=True, cwd=tmp_path, env=env,
-    )  # fmt: skip
+    done = _gpu_results(tmp_path, env, "hexapod", "rl-reacher")
     assert done.returncode == 0, done.stdout + done.stderr
     for stage in ("hexapod-train", "hexapod-export", "hexapod-walk", "rl-reacher"):
         assert f"skip {stage}:" in done.stdout
     assert not (tmp_path / "runs" / "hx").exists()
-    done = subprocess.run(
-        ["bash", script, str(tmp_path / "out"), "nonsense"],
-        capture_output=True, text=True, cwd=tmp_path, env=env,
-    )  # fmt: skip
+    done = _gpu_results(tmp_path, env, "nonsense")
     assert done.returncode == 2 and "unknown stage nonsense" in done.stdout
 
 
@@ -59,14 +61,10 @@ def test_gpu_results_script_does_not_evaluate_an_evaluated_run_again(tmp_path):
     fake.chmod(0o755)
     calls = tmp_path / "calls.log"
     env = {"PATH": "/usr/bin:/bin", "PYTHON": str(fake), "CALLS": str(calls)}
-    script = str(ROOT / "benchmarks" / "gpu_results.sh")
 
     def train_call() -> str:
         calls.write_text("")
-        done = subprocess.run(
-            ["bash", script, str(tmp_path / "out"), "hexapod"],
-            capture_output=True, text=True, cwd=tmp_path, env=env,
-        )  # fmt: skip
+        done = _gpu_results(tmp_path, env, "hexapod")
         assert done.returncode == 0, done.stdout + done.stderr
         (line,) = [c for c in calls.read_text().splitlines() if " train hexapod " in c]
         return line
