@@ -13,7 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_affordance import cli, control, networks, rl, rl_envs, rl_results
+from mjx_affordance import cli, control, networks, platform, rl, rl_envs, rl_results
 from mjx_affordance.envs import hexapod_constants as HC
 from mjx_affordance.envs import reacher_constants as RC
 
@@ -279,9 +279,24 @@ def test_ppo_runs_and_writes_the_results(hexapod_setup, tmp_path):
     (repeat,) = json.loads((tmp_path / "b" / "history.json").read_text())["affordance"]
     for key in ("env_steps", "success_rate", "return", "return_std", "final_distance"):
         assert repeat[key] == curve[key]
-    # A finished run resumes without training; another experiment or no flag is refused.
+    # A finished run resumes without training; another experiment or no flag is refused. Its
+    # metrics name where its PPO runs trained, here another machine's; the interface reference,
+    # computed again, names this one.
+    here = jax.devices()[0].device_kind
+    assert metrics["device"] == here and curve["device"] == here
+    assert metrics["versions"] == curve["versions"] == platform.versions()
+    history_path = tmp_path / "a" / "history.json"
+    gpu = {"device": "NVIDIA H200", "sim_backend": "mjx", "versions": {"jax": "0.11.2"}}
+    elsewhere = {"affordance": [{**curve, **gpu}]}
+    history_path.write_text(json.dumps(elsewhere))
     resumed = rl.run(config, tmp_path / "a", proposer, "untrained", resume=True)
     assert resumed["action_spaces"] == metrics["action_spaces"]
+    assert all(resumed[key] == value for key, value in gpu.items())
+    mixed = {"raw": [{"device": "cpu"}], "affordance": [{"device": "NVIDIA H200"}, {}]}
+    assert rl_results.shared(mixed, "device") == ["NVIDIA H200", "cpu", "not recorded"]
+    assert rl_results.shared({"raw": [{"versions": {"jax": "1"}}] * 2}, "versions") == {"jax": "1"}
+    assert resumed["interface"]["measured_grid"]["device"] == here
+    assert resumed["interface"]["measured_grid"]["sim_backend"] == "mujoco"
     with pytest.raises(FileExistsError, match="--resume"):
         rl.run(config, tmp_path / "a", proposer)
     other = rl.rl_config("hexapod", "tiny", action_spaces=("affordance",), goal_radius=4.0)

@@ -401,8 +401,18 @@ def interface_reference(
             "final_distance_mean": float(np.mean(episodes["final_distance"])),
             "episodes": config.interface_episodes,
             "physics_steps": steps + (measure_steps if measured else 0),
+            **_machine(task),
         }
     return reference
+
+
+def _machine(task: Task) -> dict:
+    """Where a result is computed: this machine's device and package versions, and the task's
+    physics backend."""
+    return {
+        "device": jax.devices()[0].device_kind, "sim_backend": task.physics.backend,
+        "versions": platform.versions(),
+    }  # fmt: skip
 
 
 # ---- PPO ----------------------------------------------------------------------------------------
@@ -535,6 +545,7 @@ def run(
     history = rl_results.prepare_out(out, config, resume=resume, overwrite=overwrite)
     task = make_task(config, proposer)
     seeds = [config.seed + i for i in range(config.num_seeds)]
+    machine = _machine(task)
     # Seed by seed, every action space in turn: a run stopped early keeps the arms balanced.
     envs = {}
     for seed in seeds:
@@ -543,7 +554,7 @@ def run(
             if seed not in done:
                 if space not in envs:
                     envs[space] = make_envs(config, task, space, proposer)
-                done[seed] = train_seed(config, *envs[space], seed)
+                done[seed] = {**train_seed(config, *envs[space], seed), **machine}
                 history[space] = [done[s] for s in sorted(done)]
                 rl_results.write_history(out, history)
     runs = {space: [{r["seed"]: r for r in history[space]}[s] for s in seeds]
@@ -556,9 +567,10 @@ def run(
         "target_success_rate": config.target_success_rate,
         "physics_steps_per_env_step": config.physics_steps_per_env_step,
         "task_physics_steps": task.task_physics_steps,
-        "sim_backend": task.physics.backend,
-        "device": jax.devices()[0].device_kind,
-        "versions": platform.versions(),
+        # Where the PPO runs trained (a resumed run may have trained elsewhere, :func:`_machine`).
+        "sim_backend": rl_results.shared(runs, "sim_backend"),
+        "device": rl_results.shared(runs, "device"),
+        "versions": rl_results.shared(runs, "versions"),
         "proposer": proposer_source,
         "action_spaces": {
             space: rl_results.summarise(r, config.target_success_rate) for space, r in runs.items()

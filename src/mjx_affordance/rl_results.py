@@ -2,9 +2,9 @@
 
 history.json: {action space: [one run per seed: {"seed", "env_steps", "physics_steps",
 "success_rate", "return", "return_std", "final_distance" (lists over the evaluation points),
-"wall_clock_s", "env_steps_per_s"}]}. metrics.json: the task and machine, and per action space
-the summary of :func:`summarise` (keys documented in the README).
-"""
+"wall_clock_s", "env_steps_per_s", "device", "sim_backend", "versions"}]}. metrics.json: the
+task and machine, and per action space the summary of :func:`summarise` (keys documented in the
+README)."""
 
 import json
 import pathlib
@@ -75,6 +75,17 @@ def _first_reaching(steps, success, target: float):
 def _mean_or_none(values):
     values = [v for v in values if v is not None]
     return float(np.mean(values)) if values else None
+
+
+def shared(runs: dict[str, list[dict]], key: str):
+    """The value of ``key`` (a run's "device", "sim_backend" or "versions") over every action
+    space's runs: the one value they share, else their distinct values (sorted by their JSON); a
+    run saved without the key counts as "not recorded"."""
+    texts = {
+        json.dumps(r.get(key, "not recorded"), sort_keys=True) for rs in runs.values() for r in rs
+    }
+    values = [json.loads(text) for text in sorted(texts)]
+    return values[0] if len(values) == 1 else values
 
 
 def summarise(runs: list[dict], target: float) -> dict:
