@@ -66,6 +66,12 @@ def test_agreement_stops_the_cycles():
     late = hexapod_pipeline.HexapodExperiment(tiny_config(min_cycles=2, max_cycles=5))
     assert not late.finished([{"agreement": 0.0}])  # min_cycles first
     assert late.finished([{"agreement": 0.9}] * 5)  # max_cycles
+    # With a fold tolerance the true grid must also be untangled enough.
+    folded = {"agreement": 0.05, "true_fold_fraction": 0.14}
+    assert experiment.finished([folded])  # no fold condition by default
+    strict = hexapod_pipeline.HexapodExperiment(tiny_config(min_cycles=1, fold_tolerance=0.1))
+    assert not strict.finished([folded])
+    assert strict.finished([{**folded, "true_fold_fraction": 0.1}])
 
 
 def test_grid_agreement_by_hand():
@@ -307,6 +313,7 @@ def test_velocity_sensors_run_end_to_end(tmp_path):
         ("min_cycles", 3, "min_cycles"),
         ("proposer_noise", -0.1, "proposer_noise must be >= 0"),
         ("omega_switch_prob", 1.5, r"omega_switch_prob must be in \[0, 1\]"),
+        ("fold_tolerance", -0.1, r"fold_tolerance must be in \[0, 1\]"),
         ("predictor_mid_starts", -0.5, r"predictor_mid_starts must be in \[0, 1\]"),
         ("nll_form", "gauss", "nll_form must be one of"),
         ("test_size", 0, "test_size must be an integer >= 1"),

@@ -223,9 +223,12 @@ class HexapodConfig:
     # Cycles (Algorithm 1): stop once the TRUE outcome grid agrees with the predicted one after the
     # proposer's training (median distance <= agreement_tolerance * the true grid's largest
     # displacement), after at least min_cycles; at most max_cycles (original: 5-10 by hand).
+    # fold_tolerance < 1 also asks the true grid of that check to fold at most that fraction of
+    # its cells (the predicted grid, spread by the proposer, rarely folds; 1: no fold condition).
     min_cycles: int = 2
     max_cycles: int = 8
     agreement_tolerance: float = 0.1
+    fold_tolerance: float = 1.0
     # Networks (original sizes: predictor HIDDEN2 = 256, proposer HIDDEN = 128).
     predictor_hidden: int = 256
     proposer_hidden: int = 128
@@ -302,7 +305,7 @@ class HexapodConfig:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not isinstance(self.sensor_velocity, bool):
             raise ValueError(f"sensor_velocity must be a bool, got {self.sensor_velocity!r}")
-        for name in ("omega_switch_prob", "predictor_mid_starts"):
+        for name in ("omega_switch_prob", "predictor_mid_starts", "fold_tolerance"):
             if not 0 <= _number(self, name) <= 1:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if self.horizon > self.playout_length:
@@ -330,6 +333,13 @@ class HexapodConfig:
                     f"{name} must be one of {', '.join(allowed)}; got {getattr(self, name)!r}"
                 )
         return self
+
+    def agreed(self, log: dict) -> bool:
+        """Whether a cycle's log (its agreement check) meets the stop criterion: agreement at
+        most ``agreement_tolerance`` and the true grid's fold fraction at most ``fold_tolerance``
+        (logs saved before the fold fraction was logged pass the fold condition)."""
+        folds = log.get("true_fold_fraction", 0.0)
+        return log["agreement"] <= self.agreement_tolerance and folds <= self.fold_tolerance
 
     @property
     def capacity(self) -> int:

@@ -75,7 +75,7 @@ def _evaluate_hexapod(out: pathlib.Path, config, experiment, state) -> dict:
         values[name] = last.get(name)
     values["final_predicted_min_spacing"] = last["proposer_min_spacing"][-1]
     values["cycles"] = len(history)
-    values["agreed"] = bool(last["agreement"] <= config.agreement_tolerance)
+    values["agreed"] = config.agreed(last)
     stages = ("collect_s", "predictor_s", "proposer_s", "agreement_s")
     _add_wall_clock(values, history, stages, eval_s, sim)
     _write_metrics(out, values)

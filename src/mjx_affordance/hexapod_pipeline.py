@@ -14,7 +14,8 @@ Stage c (a *cycle*; each ends with a checkpoint):
 The run stops after the first cycle >= ``min_cycles`` whose median predicted-vs-actual distance is
 at most ``agreement_tolerance`` x the true grid's largest displacement (the original's "reasonable
 agreement between predictions and outcomes after training the proposer but before training the
-predictor again"), or after ``max_cycles``.
+predictor again") and whose true grid folds at most ``fold_tolerance`` of its cells (1 by
+default: no fold condition), or after ``max_cycles``.
 
 Several devices (``sharding``; all local devices by default): the playouts' worlds and each
 predictor minibatch of playouts are split over the devices (``collect_batch`` and
@@ -162,7 +163,7 @@ class HexapodExperiment:
             return True
         if len(history) < self.config.min_cycles:
             return False
-        return history[-1]["agreement"] <= self.config.agreement_tolerance
+        return self.config.agreed(history[-1])
 
     def _collect(self, stage: int, state: dict, key) -> tuple[dict, dict]:
         """The stage's playouts added to the dataset; the log of the controller's own walks."""
