@@ -4,8 +4,9 @@
 # (training from its last checkpoint, RL from its last complete (action space, seed) run).
 #
 #   benchmarks/gpu_results.sh OUT STAGE...     (from the repository root) stages, in this order:
-#     hexapod        train hexapod --preset paper (runs/hx), evaluate, export, walk_planners.py
-#                    (the run's raw-sigma carry, then reset)
+#     hexapod        train hexapod --preset paper (HEXAPOD_RUN, default runs/hx), evaluate, export,
+#                    walk_planners.py (the run's raw-sigma carry, then reset); HEXAPOD_SET adds
+#                    --set overrides (e.g. "seed=1")
 #     reacher        train reacher --preset paper --no-evaluate (runs/reacher), export
 #     rl-reacher     rl reacher --preset paper --seeds 3 on the reacher export (runs/rl-reacher)
 #     rl-hexapod     rl hexapod --preset paper --seeds 3 on the hexapod export (runs/rl-hexapod)
@@ -15,7 +16,7 @@
 # LIMIT_S (seconds from the start; default: none) skips a stage that would start with less than
 # its minimum left and stops a running one in time to copy what it has. HEXAPOD_EXPORT and
 # REACHER_EXPORT choose other trained proposers for the RL stages (default: the exports of the
-# first two stages); PYTHON the interpreter (default python3). RL_REACHER_STEPS and
+# first two stages, HEXAPOD_RUN-export); PYTHON the interpreter (default python3). RL_REACHER_STEPS and
 # RL_HEXAPOD_STEPS set num_timesteps (default 491 520 and 204 800: 2/3 and 1/2 of the presets',
 # to fit 3 seeds x 2 action spaces into fewer device minutes; rl_throughput.py sizes them).
 set -uo pipefail
@@ -26,7 +27,11 @@ limit=${LIMIT_S:-1000000}
 t0=$SECONDS
 py=${PYTHON:-python3}
 mj="$py -m mjx_affordance.cli"
-hexapod_export=${HEXAPOD_EXPORT:-runs/hx-export}
+hexapod_run=${HEXAPOD_RUN:-runs/hx}
+hexapod_name=hexapod-paper  # OUT's copy of the run: hexapod-paper, or HEXAPOD_RUN's own name
+[ -n "${HEXAPOD_RUN:-}" ] && hexapod_name=$(basename "$hexapod_run")
+hexapod_set=${HEXAPOD_SET:+--set $HEXAPOD_SET}
+hexapod_export=${HEXAPOD_EXPORT:-$hexapod_run-export}
 reacher_export=${REACHER_EXPORT:-runs/reacher-export}
 
 stage() {  # NAME MIN_SECONDS COMMAND...: runs COMMAND into OUT/NAME.log within the time left
@@ -68,24 +73,27 @@ for name in "$@"; do
         # A run already evaluated is not evaluated again: on a GPU the evaluation is not bitwise
         # repeatable, and a second one would overwrite the run's own metrics.json.
         evaluate=--evaluate
-        [ -f runs/hx/metrics.json ] && evaluate=--no-evaluate
-        stage hexapod-train 200 $mj train hexapod --preset paper --out runs/hx --resume $evaluate
+        [ -f "$hexapod_run/metrics.json" ] && evaluate=--no-evaluate
+        # shellcheck disable=SC2086  # hexapod_set: one word per override
+        stage hexapod-train 200 $mj train hexapod --preset paper --out "$hexapod_run" --resume \
+            $evaluate $hexapod_set
         trained=$?
-        keep runs/hx hexapod-paper  # also where the walks are written
+        keep "$hexapod_run" "$hexapod_name"  # also where the walks are written
         if ((trained == 0)); then
-            [ -d runs/hx-export ] || stage hexapod-export 30 $mj export runs/hx --out runs/hx-export
+            [ -d "$hexapod_run-export" ] ||
+                stage hexapod-export 30 $mj export "$hexapod_run" --out "$hexapod_run-export"
             # Minimum seconds from the H200 record: the walks took 151 s, the reset walks ~40 s.
-            stage hexapod-walk 160 $py benchmarks/walk_planners.py runs/hx \
-                "$out/hexapod-paper/walk_planners.json" --modes continue restart measured_x2 \
+            stage hexapod-walk 160 $py benchmarks/walk_planners.py "$hexapod_run" \
+                "$out/$hexapod_name/walk_planners.json" --modes continue restart measured_x2 \
                 measured_then_learned_x2
             # The same learned planner with the predictor's raw sigma reset at every re-plan.
-            stage hexapod-walk-reset 60 $py benchmarks/walk_planners.py runs/hx \
-                "$out/hexapod-paper/walk_planners_reset.json" --modes continue restart \
+            stage hexapod-walk-reset 60 $py benchmarks/walk_planners.py "$hexapod_run" \
+                "$out/$hexapod_name/walk_planners_reset.json" --modes continue restart \
                 --sigma reset
         else
             skipped "the training did not finish" hexapod-export hexapod-walk
         fi
-        keep runs/hx-export hx-export all
+        keep "$hexapod_run-export" "$(basename "$hexapod_run")-export" all
         ;;
     reacher)
         if stage reacher-train 120 $mj train reacher --preset paper --out runs/reacher \

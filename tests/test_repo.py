@@ -73,3 +73,10 @@ def test_gpu_results_script_does_not_evaluate_an_evaluated_run_again(tmp_path):
     (tmp_path / "runs" / "hx").mkdir(parents=True)
     (tmp_path / "runs" / "hx" / "metrics.json").write_text("{}")
     assert train_call().endswith("--resume --no-evaluate")
+    # Another run directory, with --set overrides (a second seed, say), copied under its name.
+    env.update(HEXAPOD_RUN="runs/hx-s1", HEXAPOD_SET="seed=1 fold_tolerance=0.1")
+    (tmp_path / "runs" / "hx-s1").mkdir()
+    (tmp_path / "runs" / "hx-s1" / "config.json").write_text("{}")
+    line = train_call()
+    assert line.endswith("--out runs/hx-s1 --resume --evaluate --set seed=1 fold_tolerance=0.1")
+    assert (tmp_path / "out" / "hx-s1" / "config.json").exists()
