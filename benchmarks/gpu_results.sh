@@ -16,9 +16,10 @@
 # LIMIT_S (seconds from the start; default: none) skips a stage that would start with less than
 # its minimum left and stops a running one in time to copy what it has. HEXAPOD_EXPORT and
 # REACHER_EXPORT choose other trained proposers for the RL stages (default: the exports of the
-# first two stages, HEXAPOD_RUN-export); PYTHON the interpreter (default python3). RL_REACHER_STEPS and
-# RL_HEXAPOD_STEPS set num_timesteps (default 491 520 and 204 800: 2/3 and 1/2 of the presets',
-# to fit 3 seeds x 2 action spaces into fewer device minutes; rl_throughput.py sizes them).
+# first two stages, HEXAPOD_RUN-export); PYTHON the interpreter (default python3).
+# RL_REACHER_STEPS and RL_HEXAPOD_STEPS set num_timesteps (default 491 520 and 204 800: 2/3 and
+# 1/2 of the presets', to fit 3 seeds x 2 action spaces into fewer device minutes;
+# rl_throughput.py sizes them).
 set -uo pipefail
 out=$(realpath -m "${1:?usage: gpu_results.sh OUT STAGE...}")
 shift
@@ -28,8 +29,10 @@ t0=$SECONDS
 py=${PYTHON:-python3}
 mj="$py -m mjx_affordance.cli"
 hexapod_run=${HEXAPOD_RUN:-runs/hx}
-hexapod_name=hexapod-paper  # OUT's copy of the run: hexapod-paper, or HEXAPOD_RUN's own name
-[ -n "${HEXAPOD_RUN:-}" ] && hexapod_name=$(basename "$hexapod_run")
+hexapod_base=$(basename "$hexapod_run")
+# OUT's copy of the run: hexapod-paper, or HEXAPOD_RUN's own name
+hexapod_name=${HEXAPOD_RUN:+$hexapod_base}
+hexapod_name=${hexapod_name:-hexapod-paper}
 hexapod_set=${HEXAPOD_SET:+--set $HEXAPOD_SET}
 hexapod_export=${HEXAPOD_EXPORT:-$hexapod_run-export}
 reacher_export=${REACHER_EXPORT:-runs/reacher-export}
@@ -91,9 +94,9 @@ for name in "$@"; do
                 "$out/$hexapod_name/walk_planners_reset.json" --modes continue restart \
                 --sigma reset
         else
-            skipped "the training did not finish" hexapod-export hexapod-walk
+            skipped "the training did not finish" hexapod-export hexapod-walk hexapod-walk-reset
         fi
-        keep "$hexapod_run-export" "$(basename "$hexapod_run")-export" all
+        keep "$hexapod_run-export" "$hexapod_base-export" all
         ;;
     reacher)
         if stage reacher-train 120 $mj train reacher --preset paper --out runs/reacher \

@@ -393,7 +393,7 @@ def interface_reference(
     _, env = make_envs(config, task, "affordance", proposer)
     key = jax.random.fold_in(jax.random.key(config.seed), 23)
     keys = jax.random.split(key, config.interface_episodes)
-    reference = {}
+    reference, machine = {}, _machine(task)
     for name, measured in (("predicted_grid", False), ("measured_grid", True)):
         episodes = rl_envs.interface_episodes(env, keys, measured)
         reference[name] = {
@@ -401,7 +401,7 @@ def interface_reference(
             "final_distance_mean": float(np.mean(episodes["final_distance"])),
             "episodes": config.interface_episodes,
             "physics_steps": steps + (measure_steps if measured else 0),
-            **_machine(task),
+            **machine,
         }
     return reference
 
