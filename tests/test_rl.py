@@ -281,7 +281,7 @@ def test_ppo_runs_and_writes_the_results(hexapod_setup, tmp_path):
         assert repeat[key] == curve[key]
     # A finished run resumes without training; another experiment or no flag is refused. Its
     # metrics name where its PPO runs trained, here another machine's; the interface reference,
-    # computed again, names this one.
+    # kept from the first run, names this one.
     here = jax.devices()[0].device_kind
     assert metrics["device"] == here and curve["device"] == here
     assert metrics["versions"] == curve["versions"] == platform.versions()
@@ -295,8 +295,25 @@ def test_ppo_runs_and_writes_the_results(hexapod_setup, tmp_path):
     mixed = {"raw": [{"device": "cpu"}], "affordance": [{"device": "NVIDIA H200"}, {}]}
     assert rl_results.shared(mixed, "device") == ["NVIDIA H200", "cpu", "not recorded"]
     assert rl_results.shared({"raw": [{"versions": {"jax": "1"}}] * 2}, "versions") == {"jax": "1"}
+    assert resumed["interface"] == metrics["interface"]
     assert resumed["interface"]["measured_grid"]["device"] == here
     assert resumed["interface"]["measured_grid"]["sim_backend"] == "mujoco"
+    # The kept reference is reused for the same number of episodes and computed again for
+    # another (here a marked file stands for one of each).
+    interface_path = tmp_path / "a" / "interface.json"
+    kept = json.loads(interface_path.read_text())
+    assert kept == {
+        "interface_episodes": config.interface_episodes,
+        "reference": metrics["interface"],
+    }
+    kept["reference"]["measured_grid"]["success_rate"] = -1.0
+    interface_path.write_text(json.dumps(kept))
+    marked = rl.run(config, tmp_path / "a", proposer, "untrained", resume=True)
+    assert marked["interface"]["measured_grid"]["success_rate"] == -1.0
+    interface_path.write_text(json.dumps({**kept, "interface_episodes": 1}))
+    again = rl.run(config, tmp_path / "a", proposer, "untrained", resume=True)
+    assert again["interface"] == metrics["interface"]
+    assert json.loads(interface_path.read_text())["reference"] == metrics["interface"]
     with pytest.raises(FileExistsError, match="--resume"):
         rl.run(config, tmp_path / "a", proposer)
     other = rl.rl_config("hexapod", "tiny", action_spaces=("affordance",), goal_radius=4.0)

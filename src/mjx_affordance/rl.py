@@ -11,8 +11,9 @@ episodes on held-out tasks with the deterministic policy, ``num_evals`` times pe
 NOT pure: it trains, times and writes ``OUT/config.json``, ``OUT/history.json`` (per action space,
 per seed: success rate and return against env and physics steps), ``OUT/metrics.json`` (per action
 space: final success rate and return, mean and std over seeds, steps to ``target_success_rate``;
-and the affordance interface's own controller, :func:`interface_reference`)
-and ``OUT/learning_curves.png`` (rl_results.py). ``resume`` continues an interrupted run.
+and the affordance interface's own controller, :func:`interface_reference`, computed before the
+PPO runs and kept in ``OUT/interface.json``) and ``OUT/learning_curves.png`` (rl_results.py).
+``resume`` continues an interrupted run.
 
 The task bank (reacher scenes and goals) comes from ``config.seed`` and is the same for every PPO
 seed and both action spaces: seeds vary PPO's initialisation and sampling, not the tasks. (It also
@@ -67,7 +68,8 @@ class RLConfig:
     raw_action_scale: float = 0.3  # hexapod raw coefficient = scale * action (proposer's bound)
     target_success_rate: float = 0.5  # report the physics steps needed to reach it
     # Episodes of the interface's own controller on the evaluation tasks (no learning; 0: none):
-    # the affordance space's reference in metrics.json (interface_reference).
+    # the affordance space's reference in metrics.json (interface_reference; computed first,
+    # kept in interface.json, again only if this number changes).
     interface_episodes: int = 256
     # PPO (brax.training.agents.ppo.train). Env steps per training step: batch_size *
     # num_minibatches * unroll_length, collected by num_envs envs.
@@ -546,6 +548,13 @@ def run(
     task = make_task(config, proposer)
     seeds = [config.seed + i for i in range(config.num_seeds)]
     machine = _machine(task)
+    # Before the PPO runs, and kept: a run stopped in its PPO runs resumes with it done.
+    interface = None
+    if proposer is not None:
+        interface = rl_results.load_interface(out, config.interface_episodes)
+        if interface is None:
+            interface = interface_reference(config, task, proposer)
+            rl_results.write_interface(out, config.interface_episodes, interface)
     # Seed by seed, every action space in turn: a run stopped early keeps the arms balanced.
     envs = {}
     for seed in seeds:
@@ -575,7 +584,7 @@ def run(
         "action_spaces": {
             space: rl_results.summarise(r, config.target_success_rate) for space, r in runs.items()
         },
-        "interface": interface_reference(config, task, proposer) if proposer is not None else None,
+        "interface": interface,
     }
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     rl_results.plot_learning_curves(runs, out / "learning_curves.png", config.target_success_rate)

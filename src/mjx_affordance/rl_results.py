@@ -1,6 +1,7 @@
 """What ``mjx-affordance rl`` writes: history.json, metrics.json, the learning curves, a table.
 
-history.json: {action space: [one run per seed: {"seed", "env_steps", "physics_steps",
+interface.json: {"interface_episodes", "reference"} (rl.interface_reference, kept for a resumed
+run). history.json: {action space: [one run per seed: {"seed", "env_steps", "physics_steps",
 "success_rate", "return", "return_std", "final_distance" (lists over the evaluation points),
 "wall_clock_s", "env_steps_per_s", "device", "sim_backend", "versions"}]}. metrics.json: the
 task and machine, and per action space the summary of :func:`summarise` (keys documented in the
@@ -13,9 +14,9 @@ import numpy as np
 
 from mjx_affordance import checkpoint
 
-NAMES = ("config.json", "history.json", "metrics.json", "learning_curves.png")
+NAMES = ("config.json", "history.json", "interface.json", "metrics.json", "learning_curves.png")
 # Fields a resumed run may change: it adds action spaces or seeds to the same experiment.
-# (interface_episodes sizes only the reference computed after the training.)
+# (interface_episodes sizes only the interface reference, computed again when it changes.)
 _RESUMABLE = ("action_spaces", "num_seeds", "interface_episodes")
 
 
@@ -59,6 +60,22 @@ def prepare_out(out: pathlib.Path, config, *, resume: bool, overwrite: bool) -> 
 def write_history(out: pathlib.Path, history: dict) -> None:
     """history.json, through a temporary file (a killed run keeps the last complete one)."""
     checkpoint.write_atomic(pathlib.Path(out) / "history.json", json.dumps(history, indent=1))
+
+
+def load_interface(out: pathlib.Path, episodes: int) -> dict | None:
+    """The interface reference kept in OUT/interface.json, if it holds ``episodes`` episodes
+    (else None: it is to be computed)."""
+    path = pathlib.Path(out) / "interface.json"
+    if not path.exists():
+        return None
+    saved = json.loads(path.read_text())
+    return saved["reference"] if saved["interface_episodes"] == episodes else None
+
+
+def write_interface(out: pathlib.Path, episodes: int, reference: dict | None) -> None:
+    """OUT/interface.json: the interface reference of ``episodes`` episodes (None with 0)."""
+    text = json.dumps({"interface_episodes": episodes, "reference": reference}, indent=2)
+    checkpoint.write_atomic(pathlib.Path(out) / "interface.json", text)
 
 
 def _std(values) -> float:
