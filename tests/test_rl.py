@@ -237,6 +237,14 @@ def test_interface_controller_reaches_the_grid_nodes(hexapod_setup):
         rl_envs.interface_episodes(rl_envs.HexapodGoalEnv("raw", task.physics), keys)
 
 
+def test_shared_names_every_machine_of_the_runs():
+    # metrics.json's device/sim_backend/versions: one value when the runs agree, else the list
+    # of the values that differ (runs from before the field say "not recorded").
+    mixed = {"raw": [{"device": "cpu"}], "affordance": [{"device": "NVIDIA H200"}, {}]}
+    assert rl_results.shared(mixed, "device") == ["NVIDIA H200", "cpu", "not recorded"]
+    assert rl_results.shared({"raw": [{"versions": {"jax": "1"}}] * 2}, "versions") == {"jax": "1"}
+
+
 def test_ppo_runs_and_writes_the_results(hexapod_setup, tmp_path):
     # One action space (the notebook's tiny run trains both): each PPO run compiles its own
     # programs (host callbacks keep them out of the persistent cache).
@@ -292,9 +300,6 @@ def test_ppo_runs_and_writes_the_results(hexapod_setup, tmp_path):
     resumed = rl.run(config, tmp_path / "a", proposer, "untrained", resume=True)
     assert resumed["action_spaces"] == metrics["action_spaces"]
     assert all(resumed[key] == value for key, value in gpu.items())
-    mixed = {"raw": [{"device": "cpu"}], "affordance": [{"device": "NVIDIA H200"}, {}]}
-    assert rl_results.shared(mixed, "device") == ["NVIDIA H200", "cpu", "not recorded"]
-    assert rl_results.shared({"raw": [{"versions": {"jax": "1"}}] * 2}, "versions") == {"jax": "1"}
     assert resumed["interface"] == metrics["interface"]
     assert resumed["interface"]["measured_grid"]["device"] == here
     assert resumed["interface"]["measured_grid"]["sim_backend"] == "mujoco"
