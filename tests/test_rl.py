@@ -303,22 +303,24 @@ def test_ppo_runs_and_writes_the_results(hexapod_setup, tmp_path):
     assert resumed["interface"] == metrics["interface"]
     assert resumed["interface"]["measured_grid"]["device"] == here
     assert resumed["interface"]["measured_grid"]["sim_backend"] == "mujoco"
-    # The kept reference is reused for the same number of episodes and computed again for
-    # another (here a marked file stands for one of each).
+    # The kept reference is reused for the same number of episodes and proposer, and computed
+    # again for another of either (here a marked file stands for each).
     interface_path = tmp_path / "a" / "interface.json"
     kept = json.loads(interface_path.read_text())
     assert kept == {
         "interface_episodes": config.interface_episodes,
+        "proposer": "untrained",
         "reference": metrics["interface"],
     }
     kept["reference"]["measured_grid"]["success_rate"] = -1.0
     interface_path.write_text(json.dumps(kept))
     marked = rl.run(config, tmp_path / "a", proposer, "untrained", resume=True)
     assert marked["interface"]["measured_grid"]["success_rate"] == -1.0
-    interface_path.write_text(json.dumps({**kept, "interface_episodes": 1}))
-    again = rl.run(config, tmp_path / "a", proposer, "untrained", resume=True)
-    assert again["interface"] == metrics["interface"]
-    assert json.loads(interface_path.read_text())["reference"] == metrics["interface"]
+    for other in ({"interface_episodes": 1}, {"proposer": "runs/other"}):
+        interface_path.write_text(json.dumps({**kept, **other}))
+        again = rl.run(config, tmp_path / "a", proposer, "untrained", resume=True)
+        assert again["interface"] == metrics["interface"]
+        assert json.loads(interface_path.read_text())["reference"] == metrics["interface"]
     with pytest.raises(FileExistsError, match="--resume"):
         rl.run(config, tmp_path / "a", proposer)
     other = rl.rl_config("hexapod", "tiny", action_spaces=("affordance",), goal_radius=4.0)

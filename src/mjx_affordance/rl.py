@@ -69,7 +69,7 @@ class RLConfig:
     target_success_rate: float = 0.5  # report the physics steps needed to reach it
     # Episodes of the interface's own controller on the evaluation tasks (no learning; 0: none):
     # the affordance space's reference in metrics.json (interface_reference; computed first,
-    # kept in interface.json, again only if this number changes).
+    # kept in interface.json, again only if this number or the proposer changes).
     interface_episodes: int = 256
     # PPO (brax.training.agents.ppo.train). Env steps per training step: batch_size *
     # num_minibatches * unroll_length, collected by num_envs envs.
@@ -551,10 +551,10 @@ def run(
     # Before the PPO runs, and kept: a run stopped in its PPO runs resumes with it done.
     interface = None
     if proposer is not None:
-        interface = rl_results.load_interface(out, config.interface_episodes)
+        interface = rl_results.load_interface(out, config.interface_episodes, proposer_source)
         if interface is None:
             interface = interface_reference(config, task, proposer)
-            rl_results.write_interface(out, config.interface_episodes, interface)
+            rl_results.write_interface(out, config.interface_episodes, proposer_source, interface)
     # Seed by seed, every action space in turn: a run stopped early keeps the arms balanced.
     envs = {}
     for seed in seeds:

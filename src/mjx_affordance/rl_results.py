@@ -1,11 +1,11 @@
 """What ``mjx-affordance rl`` writes: history.json, metrics.json, the learning curves, a table.
 
-interface.json: {"interface_episodes", "reference"} (rl.interface_reference, kept for a resumed
-run). history.json: {action space: [one run per seed: {"seed", "env_steps", "physics_steps",
-"success_rate", "return", "return_std", "final_distance" (lists over the evaluation points),
-"wall_clock_s", "env_steps_per_s", "device", "sim_backend", "versions"}]}. metrics.json: the
-task and machine, and per action space the summary of :func:`summarise` (keys documented in the
-README)."""
+interface.json: {"interface_episodes", "proposer", "reference"} (rl.interface_reference, kept
+for a resumed run of the same proposer). history.json: {action space: [one run per seed:
+{"seed", "env_steps", "physics_steps", "success_rate", "return", "return_std", "final_distance"
+(lists over the evaluation points), "wall_clock_s", "env_steps_per_s", "device", "sim_backend",
+"versions"}]}. metrics.json: the task and machine, and per action space the summary of
+:func:`summarise` (keys documented in the README)."""
 
 import json
 import pathlib
@@ -62,20 +62,25 @@ def write_history(out: pathlib.Path, history: dict) -> None:
     checkpoint.write_atomic(pathlib.Path(out) / "history.json", json.dumps(history, indent=1))
 
 
-def load_interface(out: pathlib.Path, episodes: int) -> dict | None:
-    """The interface reference kept in OUT/interface.json, if it holds ``episodes`` episodes
-    (else None: it is to be computed)."""
+def load_interface(out: pathlib.Path, episodes: int, proposer: str) -> dict | None:
+    """The interface reference kept in OUT/interface.json, if it holds ``episodes`` episodes of
+    the same proposer (its source, as metrics.json's ``proposer``); else None: it is to be
+    computed."""
     path = pathlib.Path(out) / "interface.json"
     if not path.exists():
         return None
     saved = json.loads(path.read_text())
-    return saved["reference"] if saved["interface_episodes"] == episodes else None
+    same = saved["interface_episodes"] == episodes and saved.get("proposer") == proposer
+    return saved["reference"] if same else None
 
 
-def write_interface(out: pathlib.Path, episodes: int, reference: dict | None) -> None:
-    """OUT/interface.json: the interface reference of ``episodes`` episodes (None with 0)."""
-    text = json.dumps({"interface_episodes": episodes, "reference": reference}, indent=2)
-    checkpoint.write_atomic(pathlib.Path(out) / "interface.json", text)
+def write_interface(
+    out: pathlib.Path, episodes: int, proposer: str, reference: dict | None
+) -> None:
+    """OUT/interface.json: the interface reference of ``episodes`` episodes of ``proposer``
+    (None with 0)."""
+    kept = {"interface_episodes": episodes, "proposer": proposer, "reference": reference}
+    checkpoint.write_atomic(pathlib.Path(out) / "interface.json", json.dumps(kept, indent=2))
 
 
 def _std(values) -> float:
