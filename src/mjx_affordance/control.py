@@ -356,7 +356,6 @@ def walk_playouts(
     _, omega_key, noise_key = jax.random.split(key, 3)  # the recorded runs' three-way split
     shape = (n, length, HC.ACTION_SIZE)
     noises = noise * jax.random.uniform(noise_key, shape, minval=-1.0, maxval=1.0)
-    rest = jnp.asarray(sim.start_state)
     data = sim.start_batch(n)
     state = sim.sensors(data)
     raw_sigma = jnp.full_like(state, networks.INITIAL_RAW_SIGMA)
@@ -378,13 +377,12 @@ def walk_playouts(
             raw_sigma = carry(params, state, origin, raw_sigma, action)
             data, state = sim.step(data, action)
             actions.append(action)
-            states.append(hexapod.relative_sensors(state, rest))
+            states.append(sim.relative(state))
         reached = hexapod_training.displacement(state, origin)
         leg_targets.append(targets)
         errors.append(jnp.linalg.norm(reached - targets, axis=-1))
-    starts = jnp.broadcast_to(hexapod.relative_sensors(rest, rest), (n, rest.shape[-1]))
     return {
-        "starts": starts,
+        "starts": sim.starts(n),
         "actions": jnp.stack(actions, axis=1),
         "states": jnp.stack(states, axis=1),
         "targets": jnp.stack(leg_targets, axis=1),

@@ -252,11 +252,13 @@ class HexapodSimulator:
         args = (sharding.replicate(params, self.mesh), states, self.start_state, omegas, noise)
         return self._program(f"policy_W{states.shape[0]}", run, *args)(*args)
 
-    def _relative(self, states: jax.Array) -> jax.Array:
+    def relative(self, states: jax.Array) -> jax.Array:
+        """Sensors [..., S] made relative to the rest state (``hexapod.relative_sensors``)."""
         return hexapod.relative_sensors(states, self.start_state)
 
-    def _starts(self, n: int) -> jax.Array:
-        return jnp.broadcast_to(self._relative(self.start_state), (n, self.config.state_size))
+    def starts(self, n: int) -> jax.Array:
+        """[n, S]: the rest state relative to itself (xy = 0), the start of every playout."""
+        return jnp.broadcast_to(self.relative(self.start_state), (n, self.config.state_size))
 
     def start_batch(self, n: int) -> mjx.Data:
         """``n`` copies of the rest state (leaves [n, ...]) for :meth:`step`."""
@@ -294,8 +296,8 @@ class HexapodSimulator:
         data_batch, states = self.start_batch(self.batch), []
         for t in range(shape[1]):
             data_batch, states_t, _ = self._physics(data_batch, actions[:, t])
-            states.append(self._relative(states_t))
-        return self._starts(self.batch), actions, jnp.stack(states, axis=1)
+            states.append(self.relative(states_t))
+        return self.starts(self.batch), actions, jnp.stack(states, axis=1)
 
     def grid_assignment(self, key: jax.Array) -> jax.Array:
         """The grid point index of each world in ``proposer_playouts(params, key)``, [B] int32.
@@ -333,7 +335,7 @@ class HexapodSimulator:
         shape = (self.batch, self.config.playout_length, C.ACTION_SIZE)
         noises = n * jax.random.uniform(jax.random.split(key)[1], shape, minval=-1.0, maxval=1.0)
         actions, states, _ = self._closed_loop(proposer_params, omegas, noises)
-        return self._starts(self.batch), actions, states
+        return self.starts(self.batch), actions, states
 
     def playout_omegas(self, key: jax.Array) -> jax.Array:
         """The omega of each world at each time point of ``proposer_playouts(params, key)``,
@@ -361,7 +363,7 @@ class HexapodSimulator:
             omegas_t = omegas[:, t] if omegas.ndim == 3 else omegas
             actions.append(self._actions(params, states_t, omegas_t, noises[:, t]))
             data_batch, states_t, qpos_t = self._physics(data_batch, actions[-1])
-            states.append(self._relative(states_t))
+            states.append(self.relative(states_t))
             qpos.append(qpos_t)
         return jnp.stack(actions, 1), jnp.stack(states, 1), jnp.concatenate(qpos, 1)
 
