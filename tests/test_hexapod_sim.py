@@ -164,7 +164,7 @@ def test_grid_outcomes(sim, proposer, outcomes):
     start_xy = hexapod.body_xy(sim.start_data)
     np.testing.assert_allclose(outcomes["qpos"][..., :2] - start_xy, outcomes["trajectory"])
     # Grid point g runs omega g from rest, without noise.
-    starts = jnp.broadcast_to(sim.starts(1)[0], (G, C.SENSOR_SIZE))
+    starts = sim.starts(G)
     expected = _proposals(proposer, starts, sim.grid)
     np.testing.assert_allclose(outcomes["actions"][:, 0], expected, atol=1e-6)
     with pytest.raises(ValueError, match="divide"):
