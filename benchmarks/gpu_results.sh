@@ -19,7 +19,9 @@
 # first two stages, HEXAPOD_RUN-export); PYTHON the interpreter (default python3).
 # RL_REACHER_STEPS and RL_HEXAPOD_STEPS set num_timesteps (default 491 520 and 204 800: 2/3 and
 # 1/2 of the presets', to fit 3 seeds x 2 action spaces into fewer device minutes;
-# rl_throughput.py sizes them).
+# rl_throughput.py sizes them). RL_PARALLEL=1 trains the RL stages' two action spaces side by
+# side, as two processes on the one GPU (raw into runs/rl-ROBOT-raw), then joins the raw runs'
+# history to runs/rl-ROBOT's and writes the metrics there with a resume that trains nothing.
 set -uo pipefail
 out=$(realpath -m "${1:?usage: gpu_results.sh OUT STAGE...}")
 shift
@@ -57,6 +59,31 @@ skipped() {  # REASON NAME...: says that the stages NAME... do not run
     shift
     for name in "$@"; do echo "skip $name: $reason"; done
 }
+
+rl_runs() {  # ROBOT EXPORT STEPS: rl ROBOT --preset paper --seeds 3 into runs/rl-ROBOT
+    local robot=$1 dir=runs/rl-$1
+    local args=(rl "$robot" --run "$2" --preset paper --seeds 3 --resume --set num_timesteps="$3")
+    if [ "${RL_PARALLEL:-0}" != 1 ]; then
+        $mj "${args[@]}" --out "$dir"
+        return
+    fi
+    $mj "${args[@]}" --action-space raw --out "$dir-raw" >"$out/rl-$robot-raw.log" 2>&1 &
+    local raw=$! rc=0
+    $mj "${args[@]}" --action-space affordance --out "$dir" || rc=$?
+    wait $raw || rc=$?
+    ((rc == 0)) || return $rc
+    "$py" - "$dir/history.json" "$dir-raw/history.json" <<'PY'
+import json, pathlib, sys
+joined, raw = (pathlib.Path(name) for name in sys.argv[1:])
+history = json.loads(joined.read_text())
+history["raw"] = json.loads(raw.read_text())["raw"]
+joined.write_text(json.dumps(history, indent=1))
+PY
+    $mj "${args[@]}" --out "$dir"
+}
+
+export -f rl_runs  # run by stage's timeout, which stops both processes
+export py mj out
 
 keep() {  # RUN_DIR NAME [all]: copies a run's files (with its checkpoints if "all") to OUT/NAME
     [ -d "$1" ] || return 0
@@ -109,14 +136,16 @@ for name in "$@"; do
         keep runs/reacher-export reacher-export all
         ;;
     rl-reacher)
-        stage rl-reacher 150 $mj rl reacher --run "$reacher_export" --preset paper --seeds 3 \
-            --out runs/rl-reacher --resume --set num_timesteps="${RL_REACHER_STEPS:-491520}"
+        stage rl-reacher 150 bash -c 'rl_runs "$@"' rl_runs reacher "$reacher_export" \
+            "${RL_REACHER_STEPS:-491520}"
         keep runs/rl-reacher rl-reacher
+        keep runs/rl-reacher-raw rl-reacher-raw
         ;;
     rl-hexapod)
-        stage rl-hexapod 150 $mj rl hexapod --run "$hexapod_export" --preset paper --seeds 3 \
-            --out runs/rl-hexapod --resume --set num_timesteps="${RL_HEXAPOD_STEPS:-204800}"
+        stage rl-hexapod 150 bash -c 'rl_runs "$@"' rl_runs hexapod "$hexapod_export" \
+            "${RL_HEXAPOD_STEPS:-204800}"
         keep runs/rl-hexapod rl-hexapod
+        keep runs/rl-hexapod-raw rl-hexapod-raw
         ;;
     rl-throughput)
         stage rl-throughput 120 $py benchmarks/rl_throughput.py --robots hexapod reacher \

@@ -1,5 +1,6 @@
 """The README's set-up commands and CI agree; the code passes the linter."""
 
+import json
 import pathlib
 import re
 import subprocess
@@ -80,3 +81,41 @@ def test_gpu_results_script_does_not_evaluate_an_evaluated_run_again(tmp_path):
     line = train_call()
     assert line.endswith("--out runs/hx-s1 --resume --evaluate --set seed=1 fold_tolerance=0.1")
     assert (tmp_path / "out" / "hx-s1" / "config.json").exists()
+
+
+FAKE_RL = """#!/bin/sh
+# Stands in for python: "-" runs the real one; "-m mjx_affordance.cli rl ..." logs its arguments
+# and writes a history.json of the action spaces named after --action-space into --out.
+[ "$1" = - ] && exec "$REAL_PYTHON" "$@"
+echo "$@" >> "$CALLS"
+case " $* " in *" rl "*) ;; *) exit 0 ;; esac
+out= spaces= prev=
+for arg in "$@"; do
+    [ "$prev" = --out ] && out=$arg
+    [ "$prev" = --action-space ] && spaces=$arg
+    prev=$arg
+done
+[ -n "$spaces" ] || exit 0
+mkdir -p "$out"
+echo "{\\"$spaces\\": [{\\"seed\\": 0}]}" > "$out/history.json"
+"""
+
+
+def test_gpu_results_script_trains_the_two_action_spaces_side_by_side(tmp_path):
+    """With RL_PARALLEL=1 an RL stage starts one process per action space, joins the raw runs'
+    history to the affordance runs' and writes the metrics with a resume of both."""
+    fake = tmp_path / "python"
+    fake.write_text(FAKE_RL)
+    fake.chmod(0o755)
+    calls = tmp_path / "calls.log"
+    env = {"PATH": "/usr/bin:/bin", "PYTHON": str(fake), "CALLS": str(calls),
+           "REAL_PYTHON": sys.executable, "RL_PARALLEL": "1"}  # fmt: skip
+    done = _gpu_results(tmp_path, env, "rl-reacher")
+    assert done.returncode == 0, done.stdout + done.stderr
+    rl_calls = [c for c in calls.read_text().splitlines() if " rl reacher " in c]
+    assert len(rl_calls) == 3, rl_calls
+    assert {c.split("--action-space ")[-1] for c in rl_calls[:2]} == {
+        "raw --out runs/rl-reacher-raw", "affordance --out runs/rl-reacher"}  # fmt: skip
+    assert rl_calls[2].endswith("--set num_timesteps=491520 --out runs/rl-reacher")
+    joined = json.loads((tmp_path / "out" / "rl-reacher" / "history.json").read_text())
+    assert sorted(joined) == ["affordance", "raw"]
