@@ -10,6 +10,7 @@
 #     reacher        train reacher --preset paper --no-evaluate (runs/reacher), export
 #     rl-reacher     rl reacher --preset paper --seeds 3 on the reacher export (runs/rl-reacher)
 #     rl-hexapod     rl hexapod --preset paper --seeds 3 on the hexapod export (runs/rl-hexapod)
+#     rl-reacher-raw, rl-hexapod-raw   with RL_PARALLEL=1, the raw arm alone, in the background
 #     rl-throughput  benchmarks/rl_throughput.py, both robots
 #
 # OUT gets each stage's log and a copy of its results (exports whole, runs without checkpoints).
@@ -22,6 +23,9 @@
 # rl_throughput.py sizes them). RL_PARALLEL=1 trains the RL stages' two action spaces side by
 # side, as two processes on the one GPU (raw into runs/rl-ROBOT-raw), then joins the raw runs'
 # history to runs/rl-ROBOT's and writes the metrics there with a resume that trains nothing.
+# The stages rl-reacher-raw and rl-hexapod-raw start that raw process early, in the background
+# (raw actions need no proposer): put one before the stage that trains the proposer, and its runs
+# train beside it; the RL stage then waits for them (one raw process per directory, by flock).
 set -uo pipefail
 out=$(realpath -m "${1:?usage: gpu_results.sh OUT STAGE...}")
 shift
@@ -67,7 +71,7 @@ rl_runs() {  # ROBOT EXPORT STEPS: rl ROBOT --preset paper --seeds 3 into runs/r
         $mj "${args[@]}" --out "$dir"
         return
     fi
-    $mj "${args[@]}" --action-space raw --out "$dir-raw" >"$out/rl-$robot-raw.log" 2>&1 &
+    raw_runs "$@" &
     local raw=$! rc=0
     $mj "${args[@]}" --action-space affordance --out "$dir" || rc=$?
     wait $raw || rc=$?
@@ -82,7 +86,12 @@ PY
     $mj "${args[@]}" --out "$dir"
 }
 
-export -f rl_runs  # run by stage's timeout, which stops both processes
+raw_runs() {  # ROBOT EXPORT STEPS: rl_runs' raw arm, into runs/rl-ROBOT-raw (appends its log)
+    flock "runs/rl-$1-raw.lock" $mj rl "$1" --run "$2" --preset paper --seeds 3 --resume \
+        --set num_timesteps="$3" --action-space raw --out "runs/rl-$1-raw" >>"$out/rl-$1-raw.log" 2>&1
+}
+
+export -f rl_runs raw_runs  # run by stage's timeout, which stops all their processes
 export py mj out
 
 keep() {  # RUN_DIR NAME [all]: copies a run's files (with its checkpoints if "all") to OUT/NAME
@@ -147,13 +156,23 @@ for name in "$@"; do
         keep runs/rl-hexapod rl-hexapod
         keep runs/rl-hexapod-raw rl-hexapod-raw
         ;;
+    rl-reacher-raw | rl-hexapod-raw)
+        robot=${name#rl-}
+        robot=${robot%-raw}
+        export_dir=$reacher_export steps=${RL_REACHER_STEPS:-491520}
+        [ "$robot" = hexapod ] && export_dir=$hexapod_export steps=${RL_HEXAPOD_STEPS:-204800}
+        stage "$name" 150 bash -c 'raw_runs "$@"' raw_runs "$robot" "$export_dir" "$steps" &
+        ;;
     rl-throughput)
         stage rl-throughput 120 $py benchmarks/rl_throughput.py --robots hexapod reacher \
             --out "$out/rl_throughput.json"
         ;;
     *)
-        echo "unknown stage $name (hexapod, reacher, rl-reacher, rl-hexapod, rl-throughput)"
+        echo "unknown stage $name (hexapod, reacher, rl-reacher[-raw], rl-hexapod[-raw]," \
+            "rl-throughput)"
         exit 2
         ;;
     esac
 done
+wait  # for a raw arm started in the background with no RL stage after it
+for robot in reacher hexapod; do keep "runs/rl-$robot-raw" "rl-$robot-raw"; done

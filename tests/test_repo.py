@@ -6,6 +6,8 @@ import re
 import subprocess
 import sys
 
+import pytest
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
@@ -101,21 +103,26 @@ echo "{\\"$spaces\\": [{\\"seed\\": 0}]}" > "$out/history.json"
 """
 
 
-def test_gpu_results_script_trains_the_two_action_spaces_side_by_side(tmp_path):
+@pytest.mark.parametrize("early", [False, True])
+def test_gpu_results_script_trains_the_two_action_spaces_side_by_side(tmp_path, early):
     """With RL_PARALLEL=1 an RL stage starts one process per action space, joins the raw runs'
-    history to the affordance runs' and writes the metrics with a resume of both."""
+    history to the affordance runs' and writes the metrics with a resume of both. The raw arm
+    may start earlier (rl-reacher-raw), beside the training of the proposer; the RL stage's own
+    raw process then waits for it and finds its runs done."""
     fake = tmp_path / "python"
     fake.write_text(FAKE_RL)
     fake.chmod(0o755)
     calls = tmp_path / "calls.log"
     env = {"PATH": "/usr/bin:/bin", "PYTHON": str(fake), "CALLS": str(calls),
            "REAL_PYTHON": sys.executable, "RL_PARALLEL": "1"}  # fmt: skip
-    done = _gpu_results(tmp_path, env, "rl-reacher")
+    stages = ("rl-reacher-raw", "reacher", "rl-reacher") if early else ("rl-reacher",)
+    done = _gpu_results(tmp_path, env, *stages)
     assert done.returncode == 0, done.stdout + done.stderr
     rl_calls = [c for c in calls.read_text().splitlines() if " rl reacher " in c]
-    assert len(rl_calls) == 3, rl_calls
-    assert {c.split("--action-space ")[-1] for c in rl_calls[:2]} == {
-        "raw --out runs/rl-reacher-raw", "affordance --out runs/rl-reacher"}  # fmt: skip
-    assert rl_calls[2].endswith("--set num_timesteps=491520 --out runs/rl-reacher")
+    arms = [c.split("--action-space ")[-1] for c in rl_calls if "--action-space" in c]
+    raw, affordance = "raw --out runs/rl-reacher-raw", "affordance --out runs/rl-reacher"
+    assert sorted(arms) == [affordance] + [raw] * (2 if early else 1), rl_calls
+    assert rl_calls[-1].endswith("--set num_timesteps=491520 --out runs/rl-reacher")
     joined = json.loads((tmp_path / "out" / "rl-reacher" / "history.json").read_text())
     assert sorted(joined) == ["affordance", "raw"]
+    assert (tmp_path / "out" / "rl-reacher-raw" / "history.json").exists()
