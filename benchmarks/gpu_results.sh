@@ -20,9 +20,12 @@
 # first two stages, HEXAPOD_RUN-export); PYTHON the interpreter (default python3).
 # RL_REACHER_STEPS and RL_HEXAPOD_STEPS set num_timesteps (default 491 520 and 204 800: 2/3 and
 # 1/2 of the presets', to fit 3 seeds x 2 action spaces into fewer device minutes;
-# rl_throughput.py sizes them). RL_PARALLEL=1 trains the RL stages' two action spaces side by
-# side, as two processes on the one GPU (raw into runs/rl-ROBOT-raw), then joins the raw runs'
-# history to runs/rl-ROBOT's and writes the metrics there with a resume that trains nothing.
+# rl_throughput.py sizes them). PPO rounds num_timesteps up to whole training steps in each of
+# its num_evals - 1 epochs: with the reacher preset's 24 576 env steps per training step and 11
+# evaluations, to a multiple of 245 760 (368 640 runs 491 520).
+# RL_PARALLEL=1 trains the RL stages' two action spaces side by side, as two processes on the one
+# GPU (raw into runs/rl-ROBOT-raw), then joins the raw runs' history to runs/rl-ROBOT's and
+# writes the metrics there with a resume that trains nothing.
 # The stages rl-reacher-raw and rl-hexapod-raw start that raw process early, in the background
 # (raw actions need no proposer): put one before the stage that trains the proposer, and its runs
 # train beside it; the RL stage then waits for them (one raw process per directory, by flock).
@@ -88,7 +91,8 @@ PY
 
 raw_runs() {  # ROBOT EXPORT STEPS: rl_runs' raw arm, into runs/rl-ROBOT-raw (appends its log)
     flock "runs/rl-$1-raw.lock" $mj rl "$1" --run "$2" --preset paper --seeds 3 --resume \
-        --set num_timesteps="$3" --action-space raw --out "runs/rl-$1-raw" >>"$out/rl-$1-raw.log" 2>&1
+        --set num_timesteps="$3" --action-space raw --out "runs/rl-$1-raw" \
+        >>"$out/rl-$1-raw.log" 2>&1
 }
 
 export -f rl_runs raw_runs  # run by stage's timeout, which stops all their processes
