@@ -45,6 +45,8 @@ hexapod_name=${hexapod_name:-hexapod-paper}
 hexapod_set=${HEXAPOD_SET:+--set $HEXAPOD_SET}
 hexapod_export=${HEXAPOD_EXPORT:-$hexapod_run-export}
 reacher_export=${REACHER_EXPORT:-runs/reacher-export}
+reacher_steps=${RL_REACHER_STEPS:-491520}
+hexapod_steps=${RL_HEXAPOD_STEPS:-204800}
 
 stage() {  # NAME MIN_SECONDS COMMAND...: runs COMMAND into OUT/NAME.log within the time left
     local name=$1 need=$2 left=$((limit - (SECONDS - t0)))
@@ -67,16 +69,19 @@ skipped() {  # REASON NAME...: says that the stages NAME... do not run
     for name in "$@"; do echo "skip $name: $reason"; done
 }
 
-rl_runs() {  # ROBOT EXPORT STEPS: rl ROBOT --preset paper --seeds 3 into runs/rl-ROBOT
-    local robot=$1 dir=runs/rl-$1
-    local args=(rl "$robot" --run "$2" --preset paper --seeds 3 --resume --set num_timesteps="$3")
+rl_cli() {  # ROBOT EXPORT STEPS ARG...: rl ROBOT --preset paper --seeds 3 --resume, with ARG...
+    $mj rl "$1" --run "$2" --preset paper --seeds 3 --resume --set num_timesteps="$3" "${@:4}"
+}
+
+rl_runs() {  # ROBOT EXPORT STEPS: rl into runs/rl-ROBOT
+    local dir=runs/rl-$1
     if [ "${RL_PARALLEL:-0}" != 1 ]; then
-        $mj "${args[@]}" --out "$dir"
+        rl_cli "$@" --out "$dir"
         return
     fi
     raw_runs "$@" &
     local raw=$! rc=0
-    $mj "${args[@]}" --action-space affordance --out "$dir" || rc=$?
+    rl_cli "$@" --action-space affordance --out "$dir" || rc=$?
     wait $raw || rc=$?
     ((rc == 0)) || return $rc
     "$py" - "$dir/history.json" "$dir-raw/history.json" <<'PY'
@@ -86,16 +91,17 @@ history = json.loads(joined.read_text())
 history["raw"] = json.loads(raw.read_text())["raw"]
 joined.write_text(json.dumps(history, indent=1))
 PY
-    $mj "${args[@]}" --out "$dir"
+    rl_cli "$@" --out "$dir"
 }
 
 raw_runs() {  # ROBOT EXPORT STEPS: rl_runs' raw arm, into runs/rl-ROBOT-raw (appends its log)
-    flock "runs/rl-$1-raw.lock" $mj rl "$1" --run "$2" --preset paper --seeds 3 --resume \
-        --set num_timesteps="$3" --action-space raw --out "runs/rl-$1-raw" \
-        >>"$out/rl-$1-raw.log" 2>&1
+    {
+        flock 9
+        rl_cli "$@" --action-space raw --out "runs/rl-$1-raw" >>"$out/rl-$1-raw.log" 2>&1
+    } 9>"runs/rl-$1-raw.lock"
 }
 
-export -f rl_runs raw_runs  # run by stage's timeout, which stops all their processes
+export -f rl_cli rl_runs raw_runs  # run by stage's timeout, which stops all their processes
 export py mj out
 
 keep() {  # RUN_DIR NAME [all]: copies a run's files (with its checkpoints if "all") to OUT/NAME
@@ -148,24 +154,17 @@ for name in "$@"; do
         fi
         keep runs/reacher-export reacher-export all
         ;;
-    rl-reacher)
-        stage rl-reacher 150 bash -c 'rl_runs "$@"' rl_runs reacher "$reacher_export" \
-            "${RL_REACHER_STEPS:-491520}"
-        keep runs/rl-reacher rl-reacher
-        keep runs/rl-reacher-raw rl-reacher-raw
-        ;;
-    rl-hexapod)
-        stage rl-hexapod 150 bash -c 'rl_runs "$@"' rl_runs hexapod "$hexapod_export" \
-            "${RL_HEXAPOD_STEPS:-204800}"
-        keep runs/rl-hexapod rl-hexapod
-        keep runs/rl-hexapod-raw rl-hexapod-raw
-        ;;
-    rl-reacher-raw | rl-hexapod-raw)
+    rl-reacher | rl-hexapod | rl-reacher-raw | rl-hexapod-raw)
         robot=${name#rl-}
         robot=${robot%-raw}
-        export_dir=$reacher_export steps=${RL_REACHER_STEPS:-491520}
-        [ "$robot" = hexapod ] && export_dir=$hexapod_export steps=${RL_HEXAPOD_STEPS:-204800}
-        stage "$name" 150 bash -c 'raw_runs "$@"' raw_runs "$robot" "$export_dir" "$steps" &
+        export_dir=${robot}_export steps=${robot}_steps
+        args=("$robot" "${!export_dir}" "${!steps}")
+        if [ "$name" = "rl-$robot" ]; then
+            stage "$name" 150 bash -c 'rl_runs "$@"' rl_runs "${args[@]}"
+            keep "runs/$name" "$name"
+        else  # the raw arm, in the background: the final wait and keep below
+            stage "$name" 150 bash -c 'raw_runs "$@"' raw_runs "${args[@]}" &
+        fi
         ;;
     rl-throughput)
         stage rl-throughput 120 $py benchmarks/rl_throughput.py --robots hexapod reacher \
@@ -178,5 +177,5 @@ for name in "$@"; do
         ;;
     esac
 done
-wait  # for a raw arm started in the background with no RL stage after it
+wait  # for a raw arm started in the background
 for robot in reacher hexapod; do keep "runs/rl-$robot-raw" "rl-$robot-raw"; done
