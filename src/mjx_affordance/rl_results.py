@@ -146,7 +146,8 @@ def plot_learning_curves(history: dict, path: pathlib.Path, target: float) -> pa
         steps = np.asarray(runs[0]["physics_steps"], float)
         for ax, key in zip(axes, ("success_rate", "return"), strict=True):
             values = np.asarray([r[key] for r in runs])
-            ax.plot(steps, values.mean(0), color=colour, label=f"{space} ({len(runs)} seeds)")
+            seeds = f"{len(runs)} seed{'s' * (len(runs) != 1)}"
+            ax.plot(steps, values.mean(0), color=colour, label=f"{space} ({seeds})")
             ax.fill_between(steps, values.min(0), values.max(0), color=colour, alpha=0.2)
     axes[0].axhline(target, color="k", linestyle=":", linewidth=1, label=f"target {target:g}")
     for ax, label in zip(axes, ("success rate", "return"), strict=True):
