@@ -169,8 +169,9 @@ def _real(config, name: str, ok, text: str) -> None:
         raise ValueError(f"{name} must be a number {text}, got {value!r}")
 
 
-# The paper presets are sized for one H100 (README, "RL on the affordance space": 2-3 minutes a
-# PPO run, estimated; the first run's set-up and compile alone took over 2 minutes); quick takes
+# The paper presets are sized for one GPU (README, "RL on the affordance space"; on one H100 a
+# reacher run of a third of the preset's env steps took 140-249 s, 110-190 s of it tracing,
+# compiling and evaluating: results/rl-reacher-h100-partial); quick takes
 # a few minutes on a 2-core CPU (C MuJoCo physics); tiny is a smoke test (the tests and the
 # notebook's tiny setting).
 _HEXAPOD = dict(
