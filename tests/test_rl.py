@@ -12,6 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from brax.training import acting
 
 from mjx_affordance import cli, control, networks, platform, rl, rl_envs, rl_results
 from mjx_affordance.envs import hexapod_constants as HC
@@ -245,12 +246,23 @@ def test_shared_names_every_machine_of_the_runs():
     assert rl_results.shared({"raw": [{"versions": {"jax": "1"}}] * 2}, "versions") == {"jax": "1"}
 
 
-def test_ppo_runs_and_writes_the_results(hexapod_setup, tmp_path):
+def test_ppo_runs_and_writes_the_results(hexapod_setup, tmp_path, monkeypatch):
     # One action space (the notebook's tiny run trains both): each PPO run compiles its own
     # programs (host callbacks keep them out of the persistent cache).
     config, proposer, _, _ = hexapod_setup
     config = rl.rl_config("hexapod", "tiny", action_spaces=("affordance",))
+    evaluators = []
+    init = acting.Evaluator.__init__
+
+    def kept_init(self, *args, **kwargs):
+        init(self, *args, **kwargs)
+        evaluators.append(self)
+
+    monkeypatch.setattr(acting.Evaluator, "__init__", kept_init)
     metrics = rl.run(config, tmp_path / "a", proposer, "untrained")
+    # All of a run's evaluations share one compiled program (rl._brax_on_this_jax).
+    (evaluator,) = evaluators
+    assert evaluator._generate_eval_unroll._cache_size() == 1
     history = json.loads((tmp_path / "a" / "history.json").read_text())
     assert json.loads((tmp_path / "a" / "metrics.json").read_text()) == metrics
     assert json.loads((tmp_path / "a" / "config.json").read_text())["num_envs"] == 4

@@ -423,23 +423,48 @@ def _machine(task: Task) -> dict:
 
 @contextlib.contextmanager
 def _brax_on_this_jax():
-    """brax 0.14.2's PPO calls ``jax.device_put_replicated``, which jax 0.10 removed (only a
-    deprecation stub that raises is left). While PPO runs, this provides the drop-in of JAX's pmap
-    migration guide (jax.device_put of the stacked copies, one per device); nothing else changes.
+    """brax 0.14.2's PPO on this jax, while PPO runs; nothing else changes.
+
+    - It calls ``jax.device_put_replicated``, which jax 0.10 removed (only a deprecation stub that
+      raises is left). This provides the drop-in of JAX's pmap migration guide (jax.device_put of
+      the stacked copies, one per device).
+    - Its evaluator's program was traced and compiled twice in every run: the first evaluation
+      gets the initial PPO parameters, whose normaliser holds a weakly typed ``std_eps``, and a
+      state from a plain reset; the later ones get trained parameters (strongly typed) and the
+      previous evaluation's final state (committed to its device, where the reset's was not).
+      Here every evaluation gets strongly typed parameters and a state, both committed to one
+      device, so the program is traced and compiled once a run.
     """
-    if "device_put_replicated" in vars(jax):
-        yield
-        return
+    from brax.training import acting
 
-    def device_put_replicated(tree, devices):
-        stack = lambda x: jnp.stack([jnp.asarray(x)] * len(devices))
-        return jax.pmap(lambda x: x, axis_name="i", devices=devices)(jax.tree.map(stack, tree))
+    patches = []
+    if "device_put_replicated" not in vars(jax):
 
-    jax.device_put_replicated = device_put_replicated
+        def device_put_replicated(tree, devices):
+            stack = lambda x: jnp.stack([jnp.asarray(x)] * len(devices))
+            return jax.pmap(lambda x: x, axis_name="i", devices=devices)(jax.tree.map(stack, tree))
+
+        patches.append((jax, "device_put_replicated", device_put_replicated))
+    run_evaluation = acting.Evaluator.run_evaluation
+
+    def run_evaluation_once_compiled(self, policy_params, *args, **kwargs):
+        device = jax.devices()[0]
+        one_device = lambda x: jax.device_put(jnp.astype(x, jnp.asarray(x).dtype), device)
+        self._eval_state_to_donate = jax.device_put(self._eval_state_to_donate, device)
+        return run_evaluation(self, jax.tree.map(one_device, policy_params), *args, **kwargs)
+
+    patches.append((acting.Evaluator, "run_evaluation", run_evaluation_once_compiled))
+    saved = [(owner, name, vars(owner).get(name)) for owner, name, _ in patches]
+    for owner, name, value in patches:
+        setattr(owner, name, value)
     try:
         yield
     finally:
-        del jax.device_put_replicated
+        for owner, name, value in saved:
+            if value is None:
+                delattr(owner, name)
+            else:
+                setattr(owner, name, value)
 
 
 def ppo_arguments(config: RLConfig) -> dict:
