@@ -28,6 +28,7 @@ import json
 import pathlib
 import time
 from typing import Literal, NamedTuple
+from unittest import mock
 
 import jax
 import jax.numpy as jnp
@@ -171,9 +172,8 @@ def _real(config, name: str, ok, text: str) -> None:
 
 # The paper presets are sized for one GPU (README, "RL on the affordance space"; on one H100 a
 # reacher run of a third of the preset's env steps took 140-249 s, 110-190 s of it tracing,
-# compiling and evaluating: results/rl-reacher-h100-partial); quick takes
-# a few minutes on a 2-core CPU (C MuJoCo physics); tiny is a smoke test (the tests and the
-# notebook's tiny setting).
+# compiling and evaluating: results/rl-reacher-h100-partial); quick takes a few minutes on a
+# 2-core CPU (C MuJoCo physics); tiny is a smoke test (the tests and the notebook's tiny setting).
 _HEXAPOD = dict(
     robot="hexapod", episode_length=HC.NUM_TIME_POINTS, success_radius=1.0, goal_source="disc",
     observe_image=False, unroll_length=HC.NUM_TIME_POINTS,
@@ -437,34 +437,27 @@ def _brax_on_this_jax():
     """
     from brax.training import acting
 
-    patches = []
-    if "device_put_replicated" not in vars(jax):
+    def device_put_replicated(tree, devices):
+        stack = lambda x: jnp.stack([jnp.asarray(x)] * len(devices))
+        return jax.pmap(lambda x: x, axis_name="i", devices=devices)(jax.tree.map(stack, tree))
 
-        def device_put_replicated(tree, devices):
-            stack = lambda x: jnp.stack([jnp.asarray(x)] * len(devices))
-            return jax.pmap(lambda x: x, axis_name="i", devices=devices)(jax.tree.map(stack, tree))
-
-        patches.append((jax, "device_put_replicated", device_put_replicated))
     run_evaluation = acting.Evaluator.run_evaluation
 
     def run_evaluation_once_compiled(self, policy_params, *args, **kwargs):
         device = jax.devices()[0]
-        one_device = lambda x: jax.device_put(jnp.astype(x, jnp.asarray(x).dtype), device)
+        one_device = lambda x: jax.device_put(jnp.astype(x, x.dtype), device)
         self._eval_state_to_donate = jax.device_put(self._eval_state_to_donate, device)
         return run_evaluation(self, jax.tree.map(one_device, policy_params), *args, **kwargs)
 
-    patches.append((acting.Evaluator, "run_evaluation", run_evaluation_once_compiled))
-    saved = [(owner, name, vars(owner).get(name)) for owner, name, _ in patches]
-    for owner, name, value in patches:
-        setattr(owner, name, value)
-    try:
+    with contextlib.ExitStack() as patches:
+        if "device_put_replicated" not in vars(jax):
+            patches.enter_context(
+                mock.patch.object(jax, "device_put_replicated", device_put_replicated, create=True)
+            )
+        patches.enter_context(
+            mock.patch.object(acting.Evaluator, "run_evaluation", run_evaluation_once_compiled)
+        )
         yield
-    finally:
-        for owner, name, value in saved:
-            if value is None:
-                delattr(owner, name)
-            else:
-                setattr(owner, name, value)
 
 
 def ppo_arguments(config: RLConfig) -> dict:
