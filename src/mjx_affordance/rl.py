@@ -171,8 +171,8 @@ def _real(config, name: str, ok, text: str) -> None:
 
 
 # The paper presets are sized for one GPU (README, "RL on the affordance space"; on one H100 a
-# reacher run of a third of the preset's env steps took 140-249 s, 110-190 s of it tracing,
-# compiling and evaluating: results/rl-reacher-h100-partial); quick takes a few minutes on a
+# reacher run of a third of the preset's env steps took 78-249 s, 50-190 s of it tracing,
+# compiling and evaluating: results/rl-reacher); quick takes a few minutes on a
 # 2-core CPU (C MuJoCo physics); tiny is a smoke test (the tests and the notebook's tiny setting).
 _HEXAPOD = dict(
     robot="hexapod", episode_length=HC.NUM_TIME_POINTS, success_radius=1.0, goal_source="disc",
