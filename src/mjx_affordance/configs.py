@@ -358,8 +358,17 @@ class HexapodConfig:
 
 HEXAPOD_PRESETS = {
     # The controller's own walks as data: on the CPU (4 seeds against 3) the learned walk's median
-    # over 100 targets fell from 1.18-1.50 to 0.47-1.37 (results/hexapod-walk-data-cpu/).
-    "paper": HexapodConfig(sensor_velocity=True, walk_sigma="carry", walk_playouts_per_cycle=1000),
+    # over 100 targets fell from 1.18-1.50 to 0.47-1.37 (results/hexapod-walk-data-cpu/). The stop
+    # also asks for an actual grid folding at most 10 % of its cells, with up to 12 cycles: without
+    # it a GPU seed stopped on a check that folded 11.1 % (results/hexapod-paper-no-fold-check/);
+    # with it three H100 seeds fold 0.0-2.8 % (results/hexapod-paper*/).
+    "paper": HexapodConfig(
+        sensor_velocity=True,
+        walk_sigma="carry",
+        walk_playouts_per_cycle=1000,
+        max_cycles=12,
+        fold_tolerance=0.1,
+    ),
     # A few minutes on a 2-core CPU.
     "quick": HexapodConfig(
         sensor_velocity=True,
