@@ -2,12 +2,13 @@
 
 import dataclasses
 import json
+import shutil
 
 import jax
 import numpy as np
 import pytest
 
-from mjx_affordance import checkpoint, configs, data, evaluation, metrics, pipeline, training
+from mjx_affordance import checkpoint, cli, configs, data, evaluation, metrics, pipeline, training
 from mjx_affordance.envs import reacher
 
 
@@ -85,6 +86,21 @@ def test_resume_after_interruption_matches_uninterrupted(full_run, tmp_path):
                     strict=True):  # fmt: skip
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
     assert len(json.loads((out / "history.json").read_text())) == 3
+
+
+def test_train_resume_of_a_finished_run_keeps_its_metrics(full_run, tmp_path, monkeypatch, capsys):
+    out = tmp_path / "finished"
+    shutil.copytree(full_run[0], out)
+    (out / "metrics.json").write_text('{"kept": 1}')
+    evaluated = []
+    monkeypatch.setattr(cli, "_evaluate", lambda args: evaluated.append(args.run_dir))
+    argv = ["train", "reacher", "--preset", "tiny", "--out", str(out), "--resume", "--no-cache"]
+    cli.main(argv)
+    assert evaluated == [] and "not evaluated again" in capsys.readouterr().out
+    assert json.loads((out / "metrics.json").read_text()) == {"kept": 1}
+    (out / "metrics.json").unlink()  # killed in its evaluation: the resume evaluates
+    cli.main(argv)
+    assert evaluated == [out]
 
 
 def test_existing_run_dir_is_protected(full_run):

@@ -147,12 +147,23 @@ def _train(args: Train) -> None:
         overrides["seed"] = args.seed
     make_config = {"reacher": configs.reacher_config, "hexapod": configs.hexapod_config}
     config = make_config[args.robot](args.preset, **overrides)  # validates before any compile
-    from mjx_affordance import pipeline
+    from mjx_affordance import checkpoint, pipeline
 
+    # A resume that finds the run finished writes no history; its metrics.json stays as it is (on
+    # a GPU a second evaluation is not bitwise the first, and would replace the run's own).
+    history = args.out / checkpoint.HISTORY_NAME
+    before = history.stat().st_mtime_ns if args.resume and history.exists() else None
     start = time.perf_counter()
     pipeline.train(config, args.out, resume=args.resume, overwrite=args.overwrite)
-    print(f"trained in {time.perf_counter() - start:.1f} s; run in {args.out}")
-    if args.evaluate:
+    trained = before is None or history.stat().st_mtime_ns != before
+    if not trained:
+        print(f"{args.out} had finished training; nothing trained")
+    else:
+        print(f"trained in {time.perf_counter() - start:.1f} s; run in {args.out}")
+    if args.evaluate and not trained and (args.out / "metrics.json").exists():
+        print(f"not evaluated again: {args.out}/metrics.json exists "
+              f"(mjx-affordance evaluate {args.out} evaluates again)")  # fmt: skip
+    elif args.evaluate:
         _evaluate(Evaluate(args.out))
 
 
