@@ -14,9 +14,28 @@ import numpy as np
 import pytest
 from brax.training import acting
 
-from mjx_affordance import cli, control, networks, platform, rl, rl_envs, rl_results
+from mjx_affordance import cli, control, networks, platform, rl, rl_envs, rl_physics, rl_results
 from mjx_affordance.envs import hexapod_constants as HC
+from mjx_affordance.envs import reacher
 from mjx_affordance.envs import reacher_constants as RC
+
+
+def test_mjx_reach_is_traced_once_for_every_program(monkeypatch):
+    """brax traces the env again in each PPO run and program; the reach's trace is shared."""
+    traced = []
+    simulate = reacher.simulate_action
+    monkeypatch.setattr(reacher, "simulate_action", lambda *a: traced.append(1) or simulate(*a))
+    physics = rl_physics.ReacherPhysics("mjx")
+    scenes = jax.vmap(reacher.sample_scene)(jax.random.split(jax.random.key(0), 3))
+    angles = jnp.zeros((3, RC.NUM_JOINTS))
+    for n in (2, 3):  # as the training and the evaluation programs' batches
+        jax.make_jaxpr(jax.vmap(physics.reach))(scenes_of(scenes, n), angles[:n])
+    jax.make_jaxpr(lambda s, a: physics.reach(s, a) + 1.0)(scenes_of(scenes, 1, 0), angles[0])
+    assert len(traced) == 1
+
+
+def scenes_of(scenes, n, index=None):
+    return jax.tree.map(lambda x: x[:n] if index is None else x[index], scenes)
 
 
 @pytest.mark.parametrize(

@@ -214,7 +214,7 @@ class ReacherGoalEnv(brax_base.Env):
     def reset(self, rng: jax.Array) -> brax_base.State:
         index = jax.random.randint(rng, (), 0, self._num_tasks)
         scene = jax.tree.map(lambda x: x[index], self.tasks.scene)
-        rest = reacher.rest_data(self.physics.model, scene)
+        rest = self.physics.rest(scene)
         context, features = [], jnp.zeros((0,))
         if self.observe_image or self.proposer is not None:
             image = reacher.depth_image(self.physics.model, rest)

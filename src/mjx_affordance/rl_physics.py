@@ -10,6 +10,11 @@ Two backends behind one interface, each written for ONE world (vmap it):
   about a minute to compile there), as the project's ``sim_backend`` rule: ``"auto"`` is C MuJoCo
   on a CPU and MJX elsewhere (``data.resolve_sim_backend``).
 
+Each world's function is jitted once per physics object (:meth:`ReacherPhysics.reach`, ``rest``,
+:meth:`HexapodPhysics.step`). brax traces the env again for every PPO run, and for several
+programs within one; a jitted function called with the same input types reuses its trace, and an
+MJX reach or time point takes seconds to trace.
+
 The C backend follows ``data.MujocoReacherSimulator`` and ``hexapod_sim.MujocoHexapodSimulator``
 (the same MJCF, servos held for the same substeps, tested against MJX there). A world that C
 MuJoCo reset (its instability auto-reset, which MJX lacks) comes back as NaN. The hexapod's C
@@ -19,6 +24,7 @@ without the constraint solver's warm start (about 1e-7 relative; walking is sens
 differences, so C and MJX walks agree in distribution, not world by world).
 """
 
+import functools
 import os
 
 import jax
@@ -53,12 +59,15 @@ class ReacherPhysics:
     Attributes:
       backend: "mjx" or "mujoco" (resolved from "auto").
       model: the MJX arm (depth images are always cast with ``mjx.ray``).
+      rest: ``reacher.rest_data`` of a scene on ``model``, jitted.
       reach_batch: :meth:`reach` of N worlds, jitted.
     """
 
     def __init__(self, backend: str = "auto", nthread: int | None = None):
         self.backend = data.resolve_sim_backend(backend)
         self.model = reacher.make_model()
+        self.reach = jax.jit(self.reach)  # one trace for every program (module docstring)
+        self.rest = jax.jit(functools.partial(reacher.rest_data, self.model))
         self.reach_batch = jax.jit(jax.vmap(self.reach))  # scenes [N], angles [N, 8] -> [N, 3]
         if self.backend == "mujoco":
             self._mj_model = reacher.load_mj_model()
@@ -108,6 +117,7 @@ class HexapodPhysics:
 
     def __init__(self, backend: str = "auto", nthread: int | None = None):
         self.backend = data.resolve_sim_backend(backend)
+        self.step = jax.jit(self.step)  # one trace for every program (module docstring)
         if self.backend == "mjx":
             self.model = hexapod.make_model()
             # The same program as tests/test_hexapod.py's and hexapod_sim's: one cache entry.
