@@ -131,8 +131,9 @@ for name in "$@"; do
         if ((trained == 0)); then
             [ -d "$hexapod_run-export" ] ||
                 stage hexapod-export 30 $mj export "$hexapod_run" --out "$hexapod_run-export"
-            # Minimum seconds from the H200 record: the walks took 151 s, the reset walks ~40 s.
-            stage hexapod-walk 160 $py benchmarks/walk_planners.py "$hexapod_run" \
+            # Minimum seconds: the walks took 151 s on the H200 with a cold compilation cache and
+            # 51-96 s on the H100 (results/hexapod-paper*), the reset walks 35-63 s.
+            stage hexapod-walk 120 $py benchmarks/walk_planners.py "$hexapod_run" \
                 "$out/$hexapod_name/walk_planners.json" --modes continue restart measured_x2 \
                 measured_then_learned_x2
             # The same learned planner with the predictor's raw sigma reset at every re-plan.
