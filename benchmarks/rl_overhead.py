@@ -52,17 +52,16 @@ def main(argv=None) -> dict:
     )  # fmt: skip
     runs, train_seed = [], rl.train_seed
 
-    def timed(*a, **k):
+    def counted_run(*a, **k):  # the run's own wall-clock (rl.train_seed), with its traces
         before = traces["simulate_action"]
-        start = time.perf_counter()
         result = train_seed(*a, **k)
         runs.append({
-            "seed": len(runs), "wall_clock_s": time.perf_counter() - start,
+            "seed": result["seed"], "wall_clock_s": result["wall_clock_s"],
             "traces": traces["simulate_action"] - before, "final_return": result["return"][-1],
         })  # fmt: skip
         return result
 
-    rl.train_seed = timed
+    rl.train_seed = counted_run
     start = time.perf_counter()
     with tempfile.TemporaryDirectory() as out:
         rl.run(config, pathlib.Path(out))
