@@ -69,19 +69,25 @@ skipped() {  # REASON NAME...: says that the stages NAME... do not run
     for name in "$@"; do echo "skip $name: $reason"; done
 }
 
-rl_cli() {  # ROBOT EXPORT STEPS ARG...: rl ROBOT --preset paper --seeds 3 --resume, with ARG...
-    $mj rl "$1" --run "$2" --preset paper --seeds 3 --resume --set num_timesteps="$3" "${@:4}"
+resume_if_run() {  # DIR: "--resume" if DIR holds results to continue (its run.json marker)
+    if [ -f "$1/run.json" ]; then echo --resume; fi
+}
+
+rl_cli() {  # ROBOT EXPORT STEPS OUT ARG...: rl ROBOT --preset paper --seeds 3 into OUT, with ARG...
+    # shellcheck disable=SC2046  # resume_if_run: no word or one
+    $mj rl "$1" --run "$2" --preset paper --seeds 3 $(resume_if_run "$4") \
+        --set num_timesteps="$3" "${@:5}" --out "$4"
 }
 
 rl_runs() {  # ROBOT EXPORT STEPS: rl into runs/rl-ROBOT
     local dir=runs/rl-$1
     if [ "${RL_PARALLEL:-0}" != 1 ]; then
-        rl_cli "$@" --out "$dir"
+        rl_cli "$@" "$dir"
         return
     fi
     raw_runs "$@" &
     local raw=$! rc=0
-    rl_cli "$@" --action-space affordance --out "$dir" || rc=$?
+    rl_cli "$@" "$dir" --action-space affordance || rc=$?
     wait $raw || rc=$?
     ((rc == 0)) || return $rc
     "$py" - "$dir/history.json" "$dir-raw/history.json" <<'PY'
@@ -91,17 +97,17 @@ history = json.loads(joined.read_text())
 history["raw"] = json.loads(raw.read_text())["raw"]
 joined.write_text(json.dumps(history, indent=1))
 PY
-    rl_cli "$@" --out "$dir"
+    rl_cli "$@" "$dir"
 }
 
 raw_runs() {  # ROBOT EXPORT STEPS: rl_runs' raw arm, into runs/rl-ROBOT-raw (appends its log)
     {
         flock 9
-        rl_cli "$@" --action-space raw --out "runs/rl-$1-raw" >>"$out/rl-$1-raw.log" 2>&1
+        rl_cli "$@" "runs/rl-$1-raw" --action-space raw >>"$out/rl-$1-raw.log" 2>&1
     } 9>"runs/rl-$1-raw.lock"
 }
 
-export -f rl_cli rl_runs raw_runs  # run by stage's timeout, which stops all their processes
+export -f resume_if_run rl_cli rl_runs raw_runs  # run by stage's timeout, which stops them all
 export py mj out
 
 keep() {  # RUN_DIR NAME [all]: copies a run's files (with its checkpoints if "all") to OUT/NAME
@@ -118,14 +124,15 @@ keep() {  # RUN_DIR NAME [all]: copies a run's files (with its checkpoints if "a
 for name in "$@"; do
     case $name in
     hexapod)
-        # Export and walks only from a finished run (train --resume returns at once if it is).
+        # Export and walks only from a finished run (train --resume returns at once if it is;
+        # --resume only where the run exists: on a missing one it refuses).
         # A run already evaluated is not evaluated again: on a GPU the evaluation is not bitwise
         # repeatable, and a second one would overwrite the run's own metrics.json.
         evaluate=--evaluate
         [ -f "$hexapod_run/metrics.json" ] && evaluate=--no-evaluate
-        # shellcheck disable=SC2086  # hexapod_set: one word per override
-        stage hexapod-train 200 $mj train hexapod --preset paper --out "$hexapod_run" --resume \
-            $evaluate $hexapod_set
+        # shellcheck disable=SC2086,SC2046  # hexapod_set: one word per override
+        stage hexapod-train 200 $mj train hexapod --preset paper --out "$hexapod_run" \
+            $(resume_if_run "$hexapod_run") $evaluate $hexapod_set
         trained=$?
         keep "$hexapod_run" "$hexapod_name"  # also where the walks are written
         if ((trained == 0)); then
@@ -146,8 +153,9 @@ for name in "$@"; do
         keep "$hexapod_run-export" "$hexapod_base-export" all
         ;;
     reacher)
+        # shellcheck disable=SC2046
         if stage reacher-train 120 $mj train reacher --preset paper --out runs/reacher \
-            --no-evaluate --resume; then
+            --no-evaluate $(resume_if_run runs/reacher); then
             [ -d runs/reacher-export ] ||
                 stage reacher-export 30 $mj export runs/reacher --out runs/reacher-export
         else

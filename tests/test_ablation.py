@@ -10,7 +10,7 @@ import numpy as np
 import optax
 import pytest
 
-from mjx_affordance import ablation, ablation_results, configs, rollouts, training
+from mjx_affordance import ablation, ablation_results, configs, rollouts, rundir, training
 from mjx_affordance.envs import reacher
 
 
@@ -53,6 +53,7 @@ def test_a_run_of_the_other_robot_is_refused_before_compiling(tmp_path):
     run = tmp_path / "run"
     run.mkdir()
     (run / "config.json").write_text(configs.hexapod_config("tiny").to_json())
+    rundir.write_marker(run, "train")
     with pytest.raises(ValueError, match="holds a hexapod run, not a reacher run"):
         ablation.run(ablation.AblationConfig(robot="reacher"), tmp_path / "out", run)
     assert not (tmp_path / "out").exists()
@@ -198,5 +199,5 @@ def test_a_killed_ablation_keeps_its_finished_modes_and_resumes(tmp_path, monkey
     # --overwrite killed before its first mode finished: nothing of the old results is left.
     with pytest.raises(KeyboardInterrupt):
         ablation.run(config, out, run_dir, progress=lambda line: killed(), overwrite=True)
-    assert not any((out / name).exists() for name in ablation.SUMMARY_FILES)
+    assert not any((out / name).exists() for name in rundir.OWNED["ablation"])
     assert not any((out / ablation.MODES_DIR).glob("*.json"))

@@ -119,15 +119,15 @@ def test_resume_accepts_a_config_saved_before_a_field_was_added(tmp_path):
     saved = json.loads(config.to_json())
     del saved["omega_switch_prob"]  # a run started before the field existed
     (tmp_path / "config.json").write_text(json.dumps(saved))
-    checkpoint.prepare_run_dir(
-        tmp_path, config.to_json(), resume=True, overwrite=False, defaults=defaults
+    checkpoint.write_or_check_config(
+        tmp_path, config.to_json(), resume=True, defaults=defaults
     )  # the field at its default: the same run
     assert json.loads((tmp_path / "config.json").read_text()) == json.loads(config.to_json())
     (tmp_path / "config.json").write_text(json.dumps(saved))
     changed = dataclasses.replace(config, omega_switch_prob=0.5)
-    with pytest.raises(ValueError, match="different configuration"):
-        checkpoint.prepare_run_dir(
-            tmp_path, changed.to_json(), resume=True, overwrite=False, defaults=defaults
+    with pytest.raises(ValueError, match=r"different configuration .*\['omega_switch_prob'\]"):
+        checkpoint.write_or_check_config(
+            tmp_path, changed.to_json(), resume=True, defaults=defaults
         )
 
 

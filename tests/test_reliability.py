@@ -9,13 +9,11 @@ import json
 import math
 import os
 import pathlib
-import random
 import shutil
 import signal
 import subprocess
 import sys
 import textwrap
-import time
 
 import jax
 import jax.numpy as jnp
@@ -95,14 +93,14 @@ def _copy(run_dir, tmp_path) -> pathlib.Path:
     return out
 
 
-# --- 1. SIGKILL at random points, resume ------------------------------------------------------
+# --- 1. SIGKILL inside every checkpoint save and in the evaluation, resume -------------------
 
 _TRAIN_SCRIPT = textwrap.dedent(
     """
     import os, signal, sys
     from mjx_affordance import platform
     platform.configure(compilation_cache=sys.argv[1])
-    from mjx_affordance import configs, pipeline
+    from mjx_affordance import cli, rundir
     kill_step = os.environ.get("KILL_IN_SAVE_OF_STEP")
     if kill_step is not None:  # SIGKILL itself after the arrays are written, before the rename
         from orbax.checkpoint._src.path import atomicity
@@ -112,7 +110,12 @@ _TRAIN_SCRIPT = textwrap.dedent(
                 os.kill(os.getpid(), signal.SIGKILL)
             return await finalize(self, *args, **kwargs)
         atomicity.AtomicRenameTemporaryPath.finalize = killing_finalize
-    pipeline.train(configs.reacher_config("tiny"), sys.argv[2], resume=True, show_progress=False)
+    if os.environ.get("KILL_IN_EVALUATION"):  # after the metrics, among the figures
+        from mjx_affordance import viz
+        viz.plot_aware_vs_blind = lambda *args, **kwargs: os.kill(os.getpid(), signal.SIGKILL)
+    out = sys.argv[2]
+    resume = ["--resume"] if rundir.kind(out) else []
+    cli.main(["train", "reacher", "--preset", "tiny", "--out", out, *resume])
     """
 )
 
@@ -128,66 +131,108 @@ def _start(out, env=None) -> subprocess.Popen:
 
 
 def _complete_steps(out) -> list[int]:
-    ckpt = pathlib.Path(out) / "checkpoints"
-    return sorted(int(p.name) for p in ckpt.iterdir() if p.name.isdigit()) if ckpt.exists() else []
+    return checkpoint.steps(out)
 
 
-def _check_killed_run(out, done_before: int) -> int:
-    """After a kill: the last complete checkpoint loads with its dataset; at most one stage lost."""
-    _, _, state = pipeline.load_run(out)
-    latest = max(_complete_steps(out))
-    collected = min(latest, TINY.cycles) * TINY.proposer_samples_per_cycle
-    assert int(state["dataset"].size) == TINY.random_samples + collected  # the dataset survived
-    attempted = len(_history(out))  # the log is written just before its checkpoint
-    assert attempted - (latest + 1) <= 1, (attempted, latest)
-    assert latest + 1 >= done_before  # nothing complete was lost
-    return latest
+def _without_timings(values: dict) -> dict:
+    return {k: v for k, v in values.items() if "wall_clock" not in k and k not in TIMING_KEYS}
 
 
-def test_sigkill_during_save_and_between_stages_then_resume(
-    reference, compiled_experiment, tmp_path
-):
-    rng = random.Random(20240611)
+@pytest.fixture(scope="module")
+def evaluated_reference(tmp_path_factory):
+    """An uninterrupted tiny run, seed 0, trained and evaluated by the CLI."""
+    from mjx_affordance import cli
+
+    out = tmp_path_factory.mktemp("evaluated") / "run"
+    cli.main(["train", "reacher", "--preset", "tiny", "--out", str(out), "--no-cache"])
+    return out
+
+
+def test_sigkill_inside_every_save_and_the_evaluation_then_resume(evaluated_reference, tmp_path):
+    """Killed inside the save of stage 0, 1 and 2 (the last) and in the evaluation, each time
+    resumed: the history always matches the last complete checkpoint, no complete checkpoint is
+    lost, and the end result is the uninterrupted run's."""
     out = tmp_path / "killed"
-    # Kill 1: inside the save of stage 1 (arrays written to the temporary step, not renamed).
-    proc = _start(out, {"KILL_IN_SAVE_OF_STEP": "1"})
-    _, err = proc.communicate(timeout=300)
-    assert proc.returncode == -signal.SIGKILL, err[-3000:]
-    names = os.listdir(out / "checkpoints")
-    assert any(n.startswith("1.") and "tmp" in n for n in names), names  # the half-written step
-    assert _complete_steps(out) == [0]
-    assert _check_killed_run(out, 1) == 0  # the half-written step 1 is not loaded
+    reference = _metrics(_history(evaluated_reference))
+    kills = [(step, {"KILL_IN_SAVE_OF_STEP": str(step)}) for step in (0, 1, 2)]
+    for kill, env in [*kills, ("eval", {"KILL_IN_EVALUATION": "1"})]:
+        complete_before = _complete_steps(out)
+        proc = _start(out, env)
+        _, err = proc.communicate(timeout=300)
+        assert proc.returncode == -signal.SIGKILL, (kill, err[-3000:])
+        steps = _complete_steps(out)
+        assert set(complete_before) - set(steps) <= set(range(max(steps or [0]) - 1)), steps
+        if kill != "eval":  # the step being saved is not complete; the one before it is
+            names = os.listdir(out / "checkpoints")
+            assert any(n.startswith(f"{kill}.") and "tmp" in n for n in names), names
+            assert steps[-1:] == ([kill - 1] if kill else []), (kill, steps)
+        else:
+            assert steps[-1] == 2 and not (out / "metrics.json").exists()
+        # The history a resume starts from is the latest checkpoint's, stage for stage the
+        # uninterrupted run's.
+        if steps:
+            loaded = pipeline.load_checkpoint(out)
+            assert len(loaded.history) == steps[-1] + 1
+            assert _metrics(loaded.history) == reference[: steps[-1] + 1]
+    from mjx_affordance import cli
 
-    # Kill 2: at a random time once the resumed run has checkpointed stage 1 again (between
-    # stages: during stage 2's work or its save).
-    proc = _start(out)
-    deadline = time.monotonic() + 300
-    while 1 not in _complete_steps(out) and proc.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.005)
-    time.sleep(rng.uniform(0.0, 0.1))  # stage 2, its save and the exit take longer
-    proc.send_signal(signal.SIGKILL)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == -signal.SIGKILL, err[-3000:]  # killed, not finished
-    assert _complete_steps(out)[-1] >= 1, err[-3000:]
-    latest = _check_killed_run(out, 2)
+    cli.main(["train", "reacher", "--preset", "tiny", "--out", str(out), "--resume", "--no-cache"])
+    assert [h["stage"] for h in _history(out)] == [0, 1, 2]
+    assert _metrics(_history(out)) == reference
+    metrics = json.loads((out / "metrics.json").read_text())
+    expected = json.loads((evaluated_reference / "metrics.json").read_text())
+    assert _without_timings(metrics) == _without_timings(expected)
+    for name in ("outcome_grid_free.png", "aware_vs_blind.png", "training_curves.png"):
+        assert (out / name).stat().st_size > 1000, name
+    assert not list(out.glob("*.tmp"))
 
-    # Resume to completion (in this process): the same result as the uninterrupted run.
-    pipeline.run(_reuse(compiled_experiment), out, resume=True, show_progress=False)
-    history = _history(out)
-    assert [h["stage"] for h in history] == [0, 1, 2]
-    ref_out, ref_state = reference
-    _, _, state = pipeline.load_run(out)
-    assert int(state["dataset"].size) == int(ref_state["dataset"].size) == 300
-    for a, b in zip(_leaves(ref_state), _leaves(state), strict=True):
-        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
-    ref_history = _history(ref_out)
-    np.testing.assert_allclose(
-        history[-1]["predictor_test_mse"], ref_history[-1]["predictor_test_mse"], rtol=1e-4
-    )
-    np.testing.assert_allclose(
-        history[-1]["proposer_spread"], ref_history[-1]["proposer_spread"], rtol=1e-4
-    )
-    assert latest in (1, 2)
+
+def test_resume_without_a_complete_checkpoint_says_so_and_starts_over(
+    evaluated_reference, compiled_experiment, tmp_path, caplog
+):
+    """A run whose every checkpoint is gone (or was never complete) trains from stage 0."""
+    out = _copy(evaluated_reference, tmp_path)
+    shutil.rmtree(out / "checkpoints")
+    with caplog.at_level("WARNING", logger="mjx_affordance"):
+        pipeline.run(_reuse(compiled_experiment), out, resume=True, show_progress=False)
+    assert "has no complete checkpoint yet: training starts at stage 0" in caplog.text
+    assert _metrics(_history(out)) == _metrics(_history(evaluated_reference))
+
+
+def test_a_corrupted_latest_checkpoint_falls_back_to_the_previous_one(
+    evaluated_reference, compiled_experiment, tmp_path, caplog
+):
+    out = _copy(evaluated_reference, tmp_path)
+    assert _complete_steps(out) == [1, 2]
+    for path in (out / "checkpoints" / "2").rglob("*"):
+        if path.is_file() and path.parent.name == "d":  # truncated array data
+            path.write_bytes(path.read_bytes()[: path.stat().st_size // 3])
+    with caplog.at_level("WARNING", logger="mjx_affordance"):
+        loaded = pipeline.load_checkpoint(out)
+    assert loaded.step == 1 and len(loaded.history) == 2
+    (line,) = [r.getMessage() for r in caplog.records]
+    assert f"cannot restore checkpoint {out}/checkpoints/2: " in line
+    assert line.endswith("; using checkpoint 1 instead") and len(line) < 600
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="mjx_affordance"):  # resume: stage 2 trained again
+        pipeline.run(_reuse(compiled_experiment), out, resume=True, show_progress=False)
+    assert "using checkpoint 1 instead" in caplog.text
+    assert _complete_steps(out) == [1, 2] and (out / "checkpoints" / "unreadable-2").is_dir()
+    assert _metrics(_history(out)) == _metrics(_history(evaluated_reference))
+
+
+def test_a_checkpoint_without_its_history_fails_before_the_evaluation(
+    evaluated_reference, tmp_path, monkeypatch
+):
+    from mjx_affordance import evaluation, metrics
+
+    out = _copy(evaluated_reference, tmp_path)
+    for step in _complete_steps(out):  # as saved before the history moved into the checkpoint
+        shutil.rmtree(out / "checkpoints" / str(step) / "history")
+    (out / "history.json").unlink()
+    monkeypatch.setattr(metrics, "evaluate_reacher", lambda *a: pytest.fail("evaluated"))
+    with pytest.raises(ValueError, match=r"checkpoint .*checkpoints/2: it has the history of 0"):
+        evaluation.evaluate_run(out)
 
 
 # --- 2. Bad configuration values fail in validation (pure Python, no compiling) ---------------

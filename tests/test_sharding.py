@@ -87,8 +87,8 @@ _SCRIPT = textwrap.dedent(
             compiled = reacher.compiled
             scenes = compiled.sample_scenes(jax.random.key(1))
             mngr = checkpoint.manager(out + "/checkpoint", 1)  # a resume on several devices
-            checkpoint.save(mngr, 0, state)
-            restored = checkpoint.restore(mngr, 0, reacher.initial_state())
+            checkpoint.save(mngr, 0, state, [{"stage": 0}])
+            restored, _ = checkpoint.restore(mngr, 0, reacher.initial_state())
             mngr.close()
             report["reacher"] = {
                 "restored": spans(jax.tree.leaves(restored["params"])[0]),

@@ -5,5 +5,5 @@ tests and notebooks do): it turns off XLA's CPU fusion emitters, without which M
 slower on a 9-body chain.
 """
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 __all__ = ["__version__"]

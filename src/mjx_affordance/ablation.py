@@ -25,6 +25,7 @@ updates).
 
 import dataclasses
 import json
+import math
 import pathlib
 import time
 import typing
@@ -48,6 +49,7 @@ from mjx_affordance import (
     pipeline,
     platform,
     rollouts,
+    rundir,
     training,
 )
 from mjx_affordance.envs import hexapod, reacher
@@ -106,8 +108,9 @@ class AblationConfig:
                             ("walk_targets", "hexapod")):  # fmt: skip
             if getattr(self, name) is not None and self.robot != robot:
                 raise ValueError(f"{name} is a {robot} setting, not a {self.robot} one")
-        if self.proposer_lr is not None and not self.proposer_lr > 0:
-            raise ValueError(f"proposer_lr must be > 0, got {self.proposer_lr}")
+        lr = self.proposer_lr
+        if lr is not None and not (isinstance(lr, int | float) and 0 < lr < math.inf):
+            raise ValueError(f"proposer_lr must be > 0 and finite, got {lr}")
         if self.seed_batching not in ("auto", "vmap", "map"):
             raise ValueError(f"seed_batching must be auto, vmap or map, got {self.seed_batching!r}")
         self.gradient.validate()
@@ -458,9 +461,8 @@ def train_modes(
 
 def check_run(run_dir: pathlib.Path, robot: str):
     """The run's config (ValueError if it is another robot's run; read before any compile)."""
+    rundir.check_trained(run_dir)
     path = pathlib.Path(run_dir) / checkpoint.CONFIG_NAME
-    if not path.exists():
-        raise FileNotFoundError(f"{run_dir} holds no run (no {checkpoint.CONFIG_NAME})")
     config = configs.config_from_json(path.read_text())
     if config.robot != robot:
         raise ValueError(f"{run_dir} holds a {config.robot} run, not a {robot} run")
@@ -468,8 +470,6 @@ def check_run(run_dir: pathlib.Path, robot: str):
 
 
 MODES_DIR = "modes"  # OUT/modes/<mode>.json: one finished mode (run --resume keeps it)
-# The files _write rewrites from the finished modes (--overwrite removes them).
-SUMMARY_FILES = ("config.json", "metrics.json", "history.json", "spread_vs_updates.png")
 
 
 def _comparable(ablation: AblationConfig) -> dict:
@@ -502,18 +502,14 @@ def finished_modes(out: pathlib.Path, ablation: AblationConfig, run_dir) -> dict
     return records
 
 
-def check_out(out: pathlib.Path, resume: bool = False, overwrite: bool = False) -> None:
-    """Refuses (FileExistsError) an ``out`` that already holds ablation results, unless resumed
-    or overwritten (before anything is compiled)."""
-    out = pathlib.Path(out)
-    if resume and overwrite:
-        raise ValueError("choose one of resume and overwrite")
-    held = (out / "metrics.json").exists() or any((out / MODES_DIR).glob("*.json"))
-    if held and not (resume or overwrite):
-        raise FileExistsError(
-            f"{out} already holds ablation results: --resume keeps its finished modes, "
-            "--overwrite replaces them"
-        )
+def check_out(
+    out: pathlib.Path, run_dir=None, resume: bool = False, overwrite: bool = False
+) -> None:
+    """Refuses, before anything is compiled, an ``out`` that cannot take these ablation results
+    (``rundir.check_writable``), or that is ``run_dir`` or inside it."""
+    if run_dir is not None:
+        rundir.check_not_inside(out, run_dir)
+    rundir.check_writable(out, "ablation", resume=resume, overwrite=overwrite)
 
 
 def run(
@@ -546,21 +542,24 @@ def run(
     """
     ablation = ablation.validate()
     out = pathlib.Path(out)
-    check_out(out, resume=resume, overwrite=overwrite)
+    check_out(out, run_dir, resume=resume, overwrite=overwrite)
     if run_dir is None:
         make = {"reacher": configs.reacher_config, "hexapod": configs.hexapod_config}
         run_config = make[ablation.robot](preset)
         run_dir = out / "run"
     else:
         check_run(run_dir, ablation.robot)
-    records = finished_modes(out, ablation, run_dir) if resume else {}
-    if overwrite:
-        for name in SUMMARY_FILES:
-            (out / name).unlink(missing_ok=True)
-        for path in (out / MODES_DIR).glob("*.json"):
-            path.unlink()
-    if run_dir == out / "run":
-        pipeline.train(run_config, run_dir, resume=True, show_progress=False)
+    with rundir.lock(out):
+        records = finished_modes(out, ablation, run_dir) if resume else {}
+        rundir.prepare(out, "ablation", resume=resume, overwrite=overwrite)
+        if run_dir == out / "run":
+            existing = rundir.kind(run_dir) is not None
+            pipeline.train(run_config, run_dir, resume=existing, show_progress=False)
+        return _run_locked(ablation, out, run_dir, progress, records)
+
+
+def _run_locked(ablation, out, run_dir, progress, records) -> dict:
+    """:func:`run` once ``out`` is prepared and locked."""
     run_config, _, state = pipeline.load_run(run_dir)
     robot_class = _Reacher if ablation.robot == "reacher" else _Hexapod
     robot = robot_class(run_config, state["params"]["predictor"], ablation)
@@ -577,7 +576,7 @@ def run(
             "history": history, "timings": timings, "metrics": per_seed,
         }  # fmt: skip
         (out / MODES_DIR).mkdir(parents=True, exist_ok=True)
-        checkpoint.write_atomic(out / MODES_DIR / f"{mode}.json", json.dumps(records[mode]))
+        rundir.write_atomic(out / MODES_DIR / f"{mode}.json", json.dumps(records[mode]))
         summary = _write(out, ablation, run_dir, robot, records)
         progress(f"{mode}: done; {len(records)} of {len(ablation.modes)} modes in {out}")
 
@@ -622,8 +621,8 @@ def _write(out: pathlib.Path, ablation: AblationConfig, run_dir, robot, records:
     }
     config = {key: summary[key] for key in ("robot", "run", "ablation", "run_config")}
     out.mkdir(parents=True, exist_ok=True)
-    checkpoint.write_atomic(out / "config.json", json.dumps(config, indent=2))
-    checkpoint.write_atomic(out / "metrics.json", json.dumps(summary, indent=2))
-    checkpoint.write_atomic(out / "history.json", json.dumps(curves))
+    rundir.write_atomic(out / "config.json", json.dumps(config, indent=2))
+    rundir.write_atomic(out / "metrics.json", json.dumps(summary, indent=2))
+    rundir.write_atomic(out / "history.json", json.dumps(curves))
     ablation_results.plot(curves, out / "spread_vs_updates.png", ablation.eval_every)
     return summary

@@ -17,6 +17,7 @@ Examples::
 """
 
 import dataclasses
+import logging
 import pathlib
 import sys
 import time
@@ -147,20 +148,22 @@ def _train(args: Train) -> None:
         overrides["seed"] = args.seed
     make_config = {"reacher": configs.reacher_config, "hexapod": configs.hexapod_config}
     config = make_config[args.robot](args.preset, **overrides)  # validates before any compile
-    from mjx_affordance import checkpoint, pipeline
+    from mjx_affordance import checkpoint, evaluation, pipeline, rundir
 
-    # A resume that finds the run finished writes no history; its metrics.json stays as it is (on
-    # a GPU a second evaluation is not bitwise the first, and would replace the run's own).
-    history = args.out / checkpoint.HISTORY_NAME
-    before = history.stat().st_mtime_ns if args.resume and history.exists() else None
+    rundir.check_writable(args.out, "train", resume=args.resume, overwrite=args.overwrite)
+    before = checkpoint.steps(args.out) if args.resume else []
     start = time.perf_counter()
     pipeline.train(config, args.out, resume=args.resume, overwrite=args.overwrite)
-    trained = before is None or history.stat().st_mtime_ns != before
+    after = checkpoint.steps(args.out)
+    trained = after != before
     if not trained:
         print(f"{args.out} had finished training; nothing trained")
     else:
         print(f"trained in {time.perf_counter() - start:.1f} s; run in {args.out}")
-    if args.evaluate and not trained and (args.out / "metrics.json").exists():
+    # A finished run's metrics.json of its latest step stays as it is (on a GPU a second
+    # evaluation is not bitwise the first, and would replace the run's own).
+    evaluated = evaluation.evaluated_step(args.out)
+    if args.evaluate and not trained and evaluated in (after[-1] if after else None, -1):
         print(f"not evaluated again: {args.out}/metrics.json exists "
               f"(mjx-affordance evaluate {args.out} evaluates again)")  # fmt: skip
     elif args.evaluate:
@@ -216,7 +219,9 @@ def _rl(args: RL) -> None:
         fields["num_seeds"] = args.seeds
     config = rl.rl_config(args.robot, args.preset, **fields)  # validates before any compile
     rl.check_devices(config)
-    rl_results.check_out(args.out, config, resume=args.resume, overwrite=args.overwrite)
+    rl_results.check_out(
+        args.out, config, resume=args.resume, overwrite=args.overwrite, run=args.run
+    )
     proposer = rl.obtain_proposer(config, args.run, args.preset, args.out / "proposer")
     source = str(args.run or args.out / "proposer") if proposer is not None else "none"
     metrics = rl.run(
@@ -260,8 +265,37 @@ def merge_set_options(argv: list[str]) -> list[str]:
     return merged
 
 
+class _OneLine(logging.Formatter):
+    def format(self, record: logging.LogRecord) -> str:
+        return f"mjx-affordance: {record.levelname.lower()}: {record.getMessage()}"
+
+
+def _error_line(err: BaseException) -> str | None:
+    """The one line that :func:`main` prints for an error a user can act on, or None for a bug
+    (its traceback is shown)."""
+    from mjx_affordance import rundir
+
+    if isinstance(err, OSError) and err.filename is not None:
+        return f"{err.strerror or err}: {err.filename}"
+    if isinstance(err, ValueError | OSError | FloatingPointError | rundir.InUseError):
+        return str(err)
+    text = str(err)
+    if "RESOURCE_EXHAUSTED" in text or "Out of memory" in text:
+        first = text.strip().splitlines()[0][:300]
+        return (
+            f"out of memory ({first}); choose smaller batch sizes (e.g. --set collect_batch=...) "
+            "or a smaller preset"
+        )
+    return None
+
+
 def main(argv: list[str] | None = None) -> None:
-    """Entry point of the ``mjx-affordance`` console script."""
+    """Entry point of the ``mjx-affordance`` console script.
+
+    Errors a user can act on (bad values, directories that cannot take the run, a full or
+    read-only disk, a busy run, non-finite numbers, out of memory) print one line and exit with
+    code 2; nothing saved before is lost.
+    """
     from mjx_affordance import platform
 
     argv = merge_set_options(sys.argv[1:] if argv is None else list(argv))
@@ -276,6 +310,11 @@ def main(argv: list[str] | None = None) -> None:
         },
         args=argv,
     )
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(_OneLine())
+    package_log = logging.getLogger("mjx_affordance")
+    package_log.addHandler(handler)
+    package_log.propagate = False
     platform.configure(compilation_cache=None if args.no_cache else str(_CACHE))
     try:
         handlers = {
@@ -287,9 +326,15 @@ def main(argv: list[str] | None = None) -> None:
             RL: _rl,
         }
         handlers[type(args)](args)
-    except (ValueError, FileExistsError, FileNotFoundError, FloatingPointError) as err:
-        print(f"mjx-affordance: error: {err}", file=sys.stderr)
+    except Exception as err:
+        line = _error_line(err)
+        if line is None:
+            raise
+        print(f"mjx-affordance: error: {line}", file=sys.stderr)
         raise SystemExit(2) from err
+    finally:
+        package_log.removeHandler(handler)
+        package_log.propagate = True
 
 
 if __name__ == "__main__":

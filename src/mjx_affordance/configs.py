@@ -6,6 +6,7 @@ minutes on a 2-core CPU) and ``paper`` (the paper's data sizes, for one GPU).
 
 import dataclasses
 import json
+import math
 import typing
 from typing import Literal
 
@@ -78,8 +79,8 @@ class ReacherConfig:
         _at_least(self, "final_predictor_epochs", 1)
         for name in ("predictor_lr", "predictor_lr_late", "proposer_lr", "coverage_radius",
                      "softmin_temperature", "grad_clip"):  # fmt: skip
-            if not _number(self, name) > 0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+            _in_range(self, name, 0.0, strict=True)
+        _in_range(self, "smoothness_weight", 0.0, strict=False)
         if not 0 <= _number(self, "dropout") < 1:
             raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
         if not 0 <= _number(self, "proposer_noise") <= 2:
@@ -121,6 +122,16 @@ def _number(config, name: str) -> float:
     if not isinstance(value, int | float) or isinstance(value, bool):
         raise ValueError(f"{name} must be a number, got {value!r}")
     return value
+
+
+def _in_range(config, name: str, low: float, *, strict: bool) -> None:
+    """ValueError naming the field unless it is a finite number > ``low`` (``strict``) or >=
+    ``low`` (NaN and +-inf fail, as every bounded range does)."""
+    value = _number(config, name)
+    if not (math.isfinite(value) and (value > low if strict else value >= low)):
+        raise ValueError(
+            f"{name} must be {'>' if strict else '>='} {low:g} and finite, got {value}"
+        )
 
 
 def _at_least(config, name: str, low: int) -> None:
@@ -297,12 +308,10 @@ class HexapodConfig:
         for name in ("random_action_scale", "predictor_lr", "predictor_lr_late", "proposer_lr",
                      "softmin_temperature", "grad_clip", "coverage_cell", "residual_scale",
                      "action_scale", "agreement_tolerance"):  # fmt: skip
-            if not _number(self, name) > 0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+            _in_range(self, name, 0.0, strict=True)
         for name in ("proposer_noise", "input_noise_std", "smoothness_weight", "sigma_alpha",
                      "regulariser_on_spacing"):  # fmt: skip
-            if not _number(self, name) >= 0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+            _in_range(self, name, 0.0, strict=False)
         if not isinstance(self.sensor_velocity, bool):
             raise ValueError(f"sensor_velocity must be a bool, got {self.sensor_velocity!r}")
         for name in ("omega_switch_prob", "predictor_mid_starts", "fold_tolerance"):

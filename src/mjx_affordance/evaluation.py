@@ -6,26 +6,47 @@ import time
 
 import numpy as np
 
-from mjx_affordance import checkpoint, data, metrics, pipeline, viz
+from mjx_affordance import data, metrics, pipeline, rundir, viz
+
+METRICS_NAME = "metrics.json"
 
 
 def evaluate_run(out: pathlib.Path) -> dict:
-    """Evaluates the latest checkpoint of a run (either robot): ``metrics.json`` and figures."""
+    """Evaluates the latest checkpoint of a run (either robot): figures, then ``metrics.json``.
+
+    Holds the run's lock. ``metrics.json`` is written last, atomically, with the step it
+    evaluated (``checkpoint_step``): a run killed in its evaluation has no new metrics.json, and
+    ``train --resume`` evaluates it.
+    """
     out = pathlib.Path(out)
-    config, experiment, state = pipeline.load_run(out)
-    if config.robot == "hexapod":
-        return _evaluate_hexapod(out, config, experiment, state)
+    with rundir.lock(out):
+        loaded = pipeline.load_checkpoint(out)
+        evaluate = _evaluate_hexapod if loaded.config.robot == "hexapod" else _evaluate_reacher
+        values = evaluate(out, loaded.config, loaded.experiment, loaded.state, loaded.history)
+        values["checkpoint_step"] = loaded.step
+        rundir.write_atomic(out / METRICS_NAME, json.dumps(values, indent=2, sort_keys=True))
+    return values
+
+
+def evaluated_step(out: pathlib.Path) -> int | None:
+    """The checkpoint step that ``out/metrics.json`` evaluated: None without one, -1 for one
+    written before the step was recorded."""
+    path = pathlib.Path(out) / METRICS_NAME
+    if not path.is_file():
+        return None
+    return rundir.read_json(path).get("checkpoint_step", -1)
+
+
+def _evaluate_reacher(out: pathlib.Path, config, experiment, state, history) -> dict:
     model = experiment.model
     sim = data.make_reacher_simulator(config)
     start = time.perf_counter()
     values, arrays = metrics.evaluate_reacher(config, model, state["params"], sim)
     eval_s = time.perf_counter() - start
-    history = checkpoint.read_history(out)
     values["predictor_test_mse"] = history[-1]["predictor_test_mse"]
     values["final_proposer_spread"] = history[-1]["proposer_spread"][-1]
     _add_wall_clock(values, history, ("collect_s", "predictor_s", "proposer_s"), eval_s, sim)
     values["evaluation_sim"] = type(sim).__name__  # which physics backend measured the outcomes
-    _write_metrics(out, values)
     side = config.grid_side
     viz.plot_outcome_grid(
         arrays["aware_tips"][0], side, out / "outcome_grid_free.png",
@@ -57,11 +78,7 @@ def _add_wall_clock(values: dict, history: list[dict], stages, eval_s: float, si
     values["wall_clock_evaluate_compile_s"] = sum(sim.compile_seconds.values())
 
 
-def _write_metrics(out: pathlib.Path, values: dict) -> None:
-    checkpoint.write_atomic(out / "metrics.json", json.dumps(values, indent=2, sort_keys=True))
-
-
-def _evaluate_hexapod(out: pathlib.Path, config, experiment, state) -> dict:
+def _evaluate_hexapod(out: pathlib.Path, config, experiment, state, history) -> dict:
     from mjx_affordance import hexapod_sim
 
     model = experiment.model
@@ -69,7 +86,6 @@ def _evaluate_hexapod(out: pathlib.Path, config, experiment, state) -> dict:
     start = time.perf_counter()
     values, arrays = metrics.evaluate_hexapod(config, model, state["params"], sim)
     eval_s = time.perf_counter() - start
-    history = checkpoint.read_history(out)
     last = history[-1]
     for name in ("predictor_test_mse", "agreement", "regulariser_on"):
         values[name] = last.get(name)
@@ -78,7 +94,6 @@ def _evaluate_hexapod(out: pathlib.Path, config, experiment, state) -> dict:
     values["agreed"] = config.agreed(last)
     stages = ("collect_s", "predictor_s", "proposer_s", "agreement_s")
     _add_wall_clock(values, history, stages, eval_s, sim)
-    _write_metrics(out, values)
     side = config.grid_side
     viz.plot_hexapod_grid(
         arrays["actual"], arrays["predicted"], side, arrays["trajectory"], out / "outcome_grid.png",

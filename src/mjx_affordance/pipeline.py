@@ -20,19 +20,21 @@ all-reduce. The three batch sizes must divide by the device count (checked befor
 
 import dataclasses
 import json
+import logging
 import pathlib
 import shutil
 import time
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from tqdm import tqdm
 
-from mjx_affordance import checkpoint, configs, data, sharding, training
+from mjx_affordance import checkpoint, configs, data, rundir, sharding, training
 
 _PROPOSER_CHUNK = 100  # proposer steps per compiled call (one progress update each)
+_log = logging.getLogger("mjx_affordance")
 
 
 def raise_if_not_finite(values: dict, stage: int, what: str, where: str = "") -> None:
@@ -121,32 +123,49 @@ def run(
 ) -> dict:
     """Runs (or resumes) an experiment's stages; returns the last state. Writes ``out``.
 
+    Holds ``out``'s lock (``rundir.lock``) throughout.
+
     Args:
-      resume: continue from the last complete checkpoint in ``out``.
-      overwrite: delete the run in ``out`` first.
+      resume: continue from the last complete checkpoint of the run in ``out`` (there must be
+        one; with no complete checkpoint yet it starts from the first stage, and says so).
+      overwrite: delete the run in ``out`` first (only the files a run writes, ``rundir.OWNED``).
       show_progress: a tqdm progress bar.
       max_stages: stop after this many stages of this call (resume later to finish).
+
+    Raises:
+      ValueError, FileExistsError, FileNotFoundError: ``out`` cannot take this run
+        (``rundir.check_writable``; before anything is built or compiled).
+      rundir.InUseError: another process holds ``out``.
     """
     config = experiment.config.validate()
     out = pathlib.Path(out)
-    if (out / EXPORT_NAME).exists() and not overwrite:
+    if out.is_dir() and rundir.kind(out) == "export":
         raise ValueError(
             f"{out} is an exported run (parameters only: no dataset, fresh optimizer states); it "
             "loads and evaluates but cannot be trained further: choose another --out"
         )
-    defaults = {field.name: field.default for field in dataclasses.fields(config)}
-    checkpoint.prepare_run_dir(
-        out, config.to_json(), resume=resume, overwrite=overwrite, defaults=defaults
-    )
+    rundir.check_writable(out, "train", resume=resume, overwrite=overwrite)
+    with rundir.lock(out):
+        rundir.prepare(out, "train", resume=resume, overwrite=overwrite)
+        defaults = {field.name: field.default for field in dataclasses.fields(config)}
+        checkpoint.write_or_check_config(out, config.to_json(), resume=resume, defaults=defaults)
+        return _run_stages(experiment, out, resume, show_progress, max_stages)
+
+
+def _run_stages(experiment, out, resume, show_progress, max_stages) -> dict:
+    """:func:`run`'s loop over the stages, in a prepared and locked ``out``."""
+    config = experiment.config
     state = experiment.initial_state()
+    history, first = [], 0
     # The manager closes on every way out (its background threads otherwise outlive an error).
     with checkpoint.manager(out, config.checkpoint_keep) as mngr:
-        history = checkpoint.read_history(out)
-        first = 0
-        if resume and mngr.latest_step() is not None:
-            first = mngr.latest_step() + 1
-            state = checkpoint.restore(mngr, first - 1, state)
-            history = history[:first]
+        latest = checkpoint.restore_latest(mngr, state, move_unreadable=True) if resume else None
+        if latest is not None:
+            step, state, history = latest
+            first = step + 1
+        elif resume:
+            _log.warning(f"{out} has no complete checkpoint yet: training starts at stage 0")
+        checkpoint.write_history(out, history)  # the checkpoint's, whatever history.json held
         if experiment.finished(history) or first >= experiment.max_stages:
             return state
         compile_seconds = experiment.compile(state)
@@ -166,11 +185,9 @@ def run(
                 log["compile_s"] = {**compile_seconds, **log.get("compile_s", {})}
             raise_if_not_finite(log, stage, "the stage's results")
             raise_if_state_not_finite(state, stage)
-            # The log first, then the checkpoint: a kill between the two leaves one entry more than
-            # checkpoints, which a resume drops (history[:first]); the other order would lose a log.
-            history.append(log)
+            history = [*history, log]
+            checkpoint.save(mngr, stage, state, history)  # parameters and history: one step
             checkpoint.write_history(out, history)
-            checkpoint.save(mngr, stage, state)
             if experiment.finished(history):
                 break
         progress.close()
@@ -426,24 +443,44 @@ def load_run(out: pathlib.Path) -> tuple[object, Experiment, dict]:
     On ONE device (the first local one), whatever the devices the run was trained on: evaluation
     is not split, and the batch sizes need not divide by this machine's device count.
     """
-    config, experiment, state, _ = _load_latest(out)
-    return config, experiment, state
+    loaded = load_checkpoint(out)
+    return loaded.config, loaded.experiment, loaded.state
 
 
-def _load_latest(out: pathlib.Path) -> tuple[object, Experiment, dict, int]:
-    """:func:`load_run`'s config, experiment and state, and the step of that state."""
+class Loaded(NamedTuple):
+    """A run's latest readable checkpoint (:func:`load_checkpoint`)."""
+
+    config: object
+    experiment: Experiment
+    state: dict
+    step: int
+    history: list[dict]  # the log of every stage up to ``step``, saved with it
+
+
+def load_checkpoint(out: pathlib.Path) -> Loaded:
+    """:func:`load_run`'s config, experiment and state, with the step and history of that state.
+
+    A latest checkpoint that cannot be read is skipped for the one before it, with a warning
+    naming both (nothing is moved or deleted).
+
+    Raises:
+      FileNotFoundError: ``out`` holds no run, or no complete checkpoint yet.
+      ValueError: the config or every checkpoint is unreadable (naming the file).
+    """
     out = pathlib.Path(out)
     config_path = out / checkpoint.CONFIG_NAME
-    if not config_path.exists():
-        raise FileNotFoundError(f"{out} holds no run (no {checkpoint.CONFIG_NAME})")
-    config = configs.config_from_json(config_path.read_text())
+    rundir.check_trained(out)
+    try:
+        config = configs.config_from_json(config_path.read_text())
+    except (ValueError, TypeError) as err:
+        raise ValueError(f"{config_path}: {err}") from None
     experiment = make_experiment(config, sharding.make_mesh(jax.local_devices()[:1]))
     with checkpoint.manager(out, config.checkpoint_keep) as mngr:
-        step = mngr.latest_step()
-        if step is None:
-            raise FileNotFoundError(f"{out} has no complete checkpoint yet")
-        state = checkpoint.restore(mngr, step, experiment.initial_state())
-    return config, experiment, state, step
+        latest = checkpoint.restore_latest(mngr, experiment.initial_state())
+    if latest is None:
+        raise FileNotFoundError(f"{out} has no complete checkpoint yet")
+    step, state, history = latest
+    return Loaded(config, experiment, state, step, history)
 
 
 EXPORT_NAME = "export.json"
@@ -456,34 +493,40 @@ def export_run(run_dir: pathlib.Path, out: pathlib.Path) -> dict:
     latest step whose parameters are the run's, whose dataset is empty and whose optimizer states
     are fresh: a fraction of the run's size. It loads like the run (``load_run``, ``evaluate``,
     ``--run`` of ``ablate`` and ``rl``) but cannot be trained further (``run`` refuses it).
+    Holds the locks of both directories.
 
     Returns:
       The content of ``out / EXPORT_NAME``: source, step, bytes before and after.
     """
     run_dir, out = pathlib.Path(run_dir), pathlib.Path(out)
-    if out.exists() and any(out.iterdir()):
-        raise FileExistsError(f"{out} is not empty; choose another --out")
-    _, experiment, state, step = _load_latest(run_dir)
-    fresh = experiment.initial_state()
-    kept = {
-        name: fresh[name] if name == "dataset" or name.endswith("_opt") else value
-        for name, value in state.items()
-    }
-    out.mkdir(parents=True, exist_ok=True)
-    for path in run_dir.iterdir():
-        if path.is_file() and path.suffix != ".tmp":
-            shutil.copy2(path, out / path.name)
-    with checkpoint.manager(out, 1) as mngr:
-        checkpoint.save(mngr, step, kept)
-    info = {
-        "source": str(run_dir),
-        "step": step,
-        "checkpoint_bytes_source": _tree_bytes(run_dir / "checkpoints"),
-        "checkpoint_bytes": _tree_bytes(out / "checkpoints"),
-        "dataset": "empty",
-        "optimizer_states": "fresh",
-    }
-    checkpoint.write_atomic(out / EXPORT_NAME, json.dumps(info, indent=2))
+    rundir.check_not_inside(out, run_dir, "the run")
+    if out.exists() and (not out.is_dir() or any(p.name != rundir.LOCK for p in out.iterdir())):
+        raise FileExistsError(f"--out {out} is not empty; choose another --out")
+    rundir.check_trained(run_dir)
+    with rundir.locked(run_dir, out):
+        rundir.prepare(out, "export", resume=False, overwrite=False)
+        loaded = load_checkpoint(run_dir)
+        fresh = loaded.experiment.initial_state()
+        kept = {
+            name: fresh[name] if name == "dataset" or name.endswith("_opt") else value
+            for name, value in loaded.state.items()
+        }
+        for name in rundir.OWNED["train"]:
+            path = run_dir / name
+            if path.is_file():
+                shutil.copy2(path, out / name)
+        checkpoint.write_history(out, loaded.history)  # the exported step's
+        with checkpoint.manager(out, 1) as mngr:
+            checkpoint.save(mngr, loaded.step, kept, loaded.history)
+        info = {
+            "source": str(run_dir),
+            "step": loaded.step,
+            "checkpoint_bytes_source": _tree_bytes(run_dir / "checkpoints"),
+            "checkpoint_bytes": _tree_bytes(out / "checkpoints"),
+            "dataset": "empty",
+            "optimizer_states": "fresh",
+        }
+        rundir.write_atomic(out / EXPORT_NAME, json.dumps(info, indent=2))
     return info
 
 

@@ -25,6 +25,7 @@ import contextlib
 import dataclasses
 import functools
 import json
+import math
 import pathlib
 import time
 from typing import Literal, NamedTuple
@@ -34,7 +35,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_affordance import configs, data, hexapod_sim, platform, rl_envs, rl_physics, rl_results
+from mjx_affordance import (
+    configs,
+    data,
+    hexapod_sim,
+    platform,
+    rl_envs,
+    rl_physics,
+    rl_results,
+    rundir,
+)
 from mjx_affordance.envs import hexapod
 from mjx_affordance.envs import hexapod_constants as HC
 from mjx_affordance.envs import reacher_constants as RC
@@ -166,8 +176,9 @@ def _integer(config, name: str, low: int) -> None:
 
 def _real(config, name: str, ok, text: str) -> None:
     value = getattr(config, name)
-    if not isinstance(value, int | float) or isinstance(value, bool) or not ok(value):
-        raise ValueError(f"{name} must be a number {text}, got {value!r}")
+    if (not isinstance(value, int | float) or isinstance(value, bool) or not math.isfinite(value)
+            or not ok(value)):  # fmt: skip
+        raise ValueError(f"{name} must be a finite number {text}, got {value!r}")
 
 
 # The paper presets are sized for one GPU (README, "RL on the affordance space"; on one H100 a
@@ -299,7 +310,7 @@ def obtain_proposer(
         from mjx_affordance import configs, pipeline
 
         make = {"reacher": configs.reacher_config, "hexapod": configs.hexapod_config}
-        pipeline.train(make[config.robot](preset), out, resume=True)
+        pipeline.train(make[config.robot](preset), out, resume=rundir.kind(out) is not None)
         run = out
     return load_proposer(run, config.robot)
 
@@ -563,7 +574,14 @@ def run(
     if needs_proposer(config) and proposer is None:
         raise ValueError("this run needs a proposer (affordance actions, proposer goals or grid)")
     out = pathlib.Path(out)
-    history = rl_results.prepare_out(out, config, resume=resume, overwrite=overwrite)
+    rl_results.check_out(out, config, resume=resume, overwrite=overwrite)
+    with rundir.lock(out):
+        history = rl_results.prepare_out(out, config, resume=resume, overwrite=overwrite)
+        return _run_locked(config, out, proposer, proposer_source, history)
+
+
+def _run_locked(config, out, proposer, proposer_source, history) -> dict:
+    """:func:`run` once ``out`` is prepared and locked."""
     task = make_task(config, proposer)
     seeds = [config.seed + i for i in range(config.num_seeds)]
     machine = _machine(task)
@@ -605,6 +623,6 @@ def run(
         },
         "interface": interface,
     }
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     rl_results.plot_learning_curves(runs, out / "learning_curves.png", config.target_success_rate)
+    rundir.write_atomic(out / "metrics.json", json.dumps(metrics, indent=2))
     return metrics

@@ -12,30 +12,31 @@ import pathlib
 
 import numpy as np
 
-from mjx_affordance import checkpoint
+from mjx_affordance import rundir
 
-NAMES = ("config.json", "history.json", "interface.json", "metrics.json", "learning_curves.png")
 # Fields a resumed run may change: it adds action spaces or seeds to the same experiment.
 # (interface_episodes sizes only the interface reference, computed again when it changes.)
 _RESUMABLE = ("action_spaces", "num_seeds", "interface_episodes")
 
 
-def check_out(out: pathlib.Path, config, *, resume: bool, overwrite: bool) -> None:
-    """Checks, before anything runs, that ``out`` may take this run's results.
+def check_out(
+    out: pathlib.Path, config, *, resume: bool, overwrite: bool, run: pathlib.Path | None = None
+) -> None:
+    """Checks, before anything runs, that ``out`` may take this run's results
+    (``rundir.check_writable``), and is not the proposer's ``run`` or inside it.
 
     Raises:
       FileExistsError: ``out`` holds RL results and neither ``resume`` nor ``overwrite`` is set.
       ValueError: ``resume`` with another experiment than the saved one (fields other than
         action_spaces, num_seeds and interface_episodes differ; the message names them).
     """
+    if run is not None:
+        rundir.check_not_inside(out, run)
+    rundir.check_writable(out, "rl", resume=resume, overwrite=overwrite)
     saved = pathlib.Path(out) / "config.json"
-    if not saved.exists() or overwrite:
+    if not resume or not saved.exists():
         return
-    if not resume:
-        raise FileExistsError(
-            f"{out} already holds RL results; pass --resume to add to them or --overwrite"
-        )
-    old, new = json.loads(saved.read_text()), json.loads(config.to_json())
+    old, new = rundir.read_json(saved), json.loads(config.to_json())
     keys = (old.keys() | new.keys()) - set(_RESUMABLE)
     differ = sorted(k for k in keys if old.get(k) != new.get(k))
     if differ:
@@ -43,23 +44,21 @@ def check_out(out: pathlib.Path, config, *, resume: bool, overwrite: bool) -> No
 
 
 def prepare_out(out: pathlib.Path, config, *, resume: bool, overwrite: bool) -> dict:
-    """Creates ``out`` (:func:`check_out` first) and returns the history to continue: the
-    saved one with ``resume``, else {} (``overwrite`` deletes the old results)."""
+    """Prepares ``out`` (:func:`check_out` first; the caller holds its lock) and returns the
+    history to continue: the saved one with ``resume``, else {} (``overwrite`` deletes the old
+    results, ``rundir.OWNED["rl"]``)."""
     check_out(out, config, resume=resume, overwrite=overwrite)
     out = pathlib.Path(out)
-    if overwrite:
-        for name in NAMES:
-            (out / name).unlink(missing_ok=True)
+    rundir.prepare(out, "rl", resume=resume, overwrite=overwrite)
     history_path = out / "history.json"
-    history = json.loads(history_path.read_text()) if resume and history_path.exists() else {}
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "config.json").write_text(config.to_json())
+    history = rundir.read_json(history_path) if resume and history_path.exists() else {}
+    rundir.write_atomic(out / "config.json", config.to_json())
     return history
 
 
 def write_history(out: pathlib.Path, history: dict) -> None:
     """history.json, through a temporary file (a killed run keeps the last complete one)."""
-    checkpoint.write_atomic(pathlib.Path(out) / "history.json", json.dumps(history, indent=1))
+    rundir.write_atomic(pathlib.Path(out) / "history.json", json.dumps(history, indent=1))
 
 
 def load_interface(out: pathlib.Path, episodes: int, proposer: str) -> dict | None:
@@ -69,7 +68,7 @@ def load_interface(out: pathlib.Path, episodes: int, proposer: str) -> dict | No
     path = pathlib.Path(out) / "interface.json"
     if not path.exists():
         return None
-    saved = json.loads(path.read_text())
+    saved = rundir.read_json(path)
     same = saved["interface_episodes"] == episodes and saved.get("proposer") == proposer
     return saved["reference"] if same else None
 
@@ -80,7 +79,7 @@ def write_interface(
     """OUT/interface.json: the interface reference of ``episodes`` episodes of ``proposer``
     (None with 0)."""
     kept = {"interface_episodes": episodes, "proposer": proposer, "reference": reference}
-    checkpoint.write_atomic(pathlib.Path(out) / "interface.json", json.dumps(kept, indent=2))
+    rundir.write_atomic(pathlib.Path(out) / "interface.json", json.dumps(kept, indent=2))
 
 
 def _std(values) -> float:

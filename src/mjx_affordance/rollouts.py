@@ -32,6 +32,7 @@ gradients are NaN for capsules and the proposer never trains the encoder.
 """
 
 import dataclasses
+import math
 from collections.abc import Callable
 from typing import Literal, NamedTuple
 
@@ -103,8 +104,8 @@ class GradientOptions:
             )
         if not isinstance(self.ls_iterations, int) or self.ls_iterations < 1:
             raise ValueError(f"ls_iterations must be an integer >= 1, got {self.ls_iterations}")
-        if self.clip_norm is not None and not self.clip_norm > 0:
-            raise ValueError(f"clip_norm must be > 0 or None, got {self.clip_norm}")
+        if self.clip_norm is not None and not 0 < self.clip_norm < math.inf:
+            raise ValueError(f"clip_norm must be > 0 and finite, or None, got {self.clip_norm}")
         for name in ("segment", "truncate"):
             value = getattr(self, name)
             if value is not None and (not isinstance(value, int) or value < 1):

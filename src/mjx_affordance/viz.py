@@ -1,5 +1,6 @@
 """Figures: reached tip positions, outcome grids, hexapod trajectories (matplotlib, no display)."""
 
+import os
 import pathlib
 
 import matplotlib
@@ -86,10 +87,14 @@ def plot_outcome_grid(
 
 
 def _save(fig, path) -> pathlib.Path:
+    """Saves ``fig`` to ``path`` through a temporary file and a rename (a kill mid-save leaves the
+    previous figure, not a part of the new one) and closes it."""
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    tmp = path.with_name(path.name + ".tmp")
+    fig.savefig(tmp, dpi=110, format=path.suffix.lstrip("."))
+    os.replace(tmp, path)
     plt.close(fig)
     return path
 
@@ -325,7 +330,9 @@ def write_video(frames: np.ndarray, path, fps: float) -> pathlib.Path:
             codec = "gif" if path.suffix == ".gif" else "h264"
             # h264 needs even sizes.
             frames = frames[:, : frames.shape[1] // 2 * 2, : frames.shape[2] // 2 * 2]
-            mediapy.write_video(path, frames, fps=fps, codec=codec)
+            tmp = _partial_name(path)
+            mediapy.write_video(tmp, frames, fps=fps, codec=codec)
+            os.replace(tmp, path)
             return path
     if path.suffix == ".mp4":
         warnings.warn(
@@ -338,8 +345,16 @@ def write_video(frames: np.ndarray, path, fps: float) -> pathlib.Path:
 
     images = [Image.fromarray(frame) for frame in frames]
     duration_ms = max(1, round(1000.0 / fps))
-    images[0].save(path, save_all=True, append_images=images[1:], duration=duration_ms, loop=0)
+    tmp = _partial_name(path)
+    images[0].save(tmp, save_all=True, append_images=images[1:], duration=duration_ms, loop=0)
+    os.replace(tmp, path)
     return path
+
+
+def _partial_name(path: pathlib.Path) -> pathlib.Path:
+    """Where a video is written before its rename: its name with ``.tmp`` before the suffix
+    (which the encoder reads the format from)."""
+    return path.with_name(f"{path.stem}.tmp{path.suffix}")
 
 
 def hexapod_gaits_video(
@@ -390,8 +405,6 @@ def _opengl_configured() -> bool:
     Merely trying is not safe: without a display, a second failed GLFW attempt in one process
     aborted it (libc++abi "recursive initialization", measured with mujoco 4.0.1).
     """
-    import os
-
     backend = os.environ.get("MUJOCO_GL", "").strip().lower()
     if backend in ("egl", "osmesa"):
         return True
