@@ -57,7 +57,8 @@ import numpy as np
 from mujoco import mjx
 from mujoco import rollout as mj_rollout
 
-from mjx_affordance import platform
+from mjx_affordance import physics, platform
+from mjx_affordance.robots.reacher import sim as reacher_sim
 
 ROBOTS = ("reacher", "hexapod")
 IMPLS = ("mjx-env", "mjx-raw", "mjx-testspeed", "c-rollout", "c-1thread")
@@ -91,24 +92,21 @@ class Workload:
 
 
 def _xml_path(xml_name: str) -> str:
-    import importlib.resources
-
-    return str(importlib.resources.files("mjx_affordance") / "envs" / "assets" / xml_name)
+    return str(physics.asset_path(xml_name))
 
 
 def _reacher() -> Workload:
-    from mjx_affordance import data
-    from mjx_affordance.envs import reacher
-    from mjx_affordance.envs import reacher_constants as C
+    from mjx_affordance.robots.reacher import constants as C
+    from mjx_affordance.robots.reacher import env as reacher
 
     model = reacher.make_model()
 
     @functools.partial(jax.jit, static_argnums=1)
     def initial(key, batch):
         scene_key, action_key = jax.random.split(key)
-        scenes = data.sample_scenes(scene_key, batch)
+        scenes = reacher_sim.sample_scenes(scene_key, batch)
         rest = jax.vmap(functools.partial(reacher.rest_data, model))(scenes)
-        return rest, data.random_actions(action_key, batch)
+        return rest, reacher_sim.random_actions(action_key, batch)
 
     return Workload(
         name="reacher",
@@ -123,8 +121,8 @@ def _reacher() -> Workload:
 
 
 def _hexapod() -> Workload:
-    from mjx_affordance.envs import hexapod
-    from mjx_affordance.envs import hexapod_constants as C
+    from mjx_affordance.robots.hexapod import constants as C
+    from mjx_affordance.robots.hexapod import env as hexapod
 
     model = hexapod.make_model()
     settled = jax.jit(hexapod.settled_data)(model)

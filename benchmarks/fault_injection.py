@@ -35,7 +35,8 @@ from mjx_affordance import platform  # noqa: E402
 
 platform.configure()
 
-from mjx_affordance import checkpoint, pipeline, rundir  # noqa: E402
+from mjx_affordance import checkpoint, rundir  # noqa: E402
+from mjx_affordance.algorithm import runs
 
 _TIMINGS = ("compile_s", "collect_s", "predictor_s", "proposer_s", "agreement_s")
 
@@ -92,7 +93,7 @@ def _lost(before: list[int], after: list[int], keep: int) -> list[int]:
 def _check_consistent(out: pathlib.Path, baseline_history: list) -> bool:
     if not checkpoint.steps(out):
         return True
-    loaded = pipeline.load_checkpoint(out)
+    loaded = runs.load_checkpoint(out)
     n = loaded.step + 1
     return len(loaded.history) == n and _comparable(loaded.history) == baseline_history[:n]
 

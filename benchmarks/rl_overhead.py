@@ -32,7 +32,8 @@ def main(argv=None) -> dict:
     args = parser.parse_args(argv)
 
     from mjx_affordance import platform, rl
-    from mjx_affordance.envs import hexapod, reacher
+    from mjx_affordance.robots.hexapod import env as hexapod
+    from mjx_affordance.robots.reacher import env as reacher
 
     cache = tempfile.mkdtemp(prefix="rl-overhead-cache-")
     platform.configure(compilation_cache=cache)

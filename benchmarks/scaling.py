@@ -14,13 +14,13 @@ For each robot, on the default JAX device:
   at the best batch of the ``collect`` rows (split evenly: ceil(10 000 / B) calls of
   ceil(10 000 / calls) worlds; compiled apart).
 - ``predictor_epoch``: one epoch of the predictor (hexapod:
-  ``hexapod_training.make_predictor_epoch``, recurrent NLL over L-step unrolls; reacher:
-  ``training.make_predictor_epoch``) over a synthetic dataset of each of ``--dataset-sizes`` N rows
+  ``hexapod_learner.make_predictor_epoch``, recurrent NLL over L-step unrolls; reacher:
+  ``reacher_learner.make_predictor_epoch``) over a synthetic dataset of each of ``--dataset-sizes`` N rows
   (random values of the real shapes; the cost does not depend on them), the config's batch, no
   held-out rows. Rate: playouts (samples) per s.
 - ``proposer_step``: ``--proposer-steps`` steps of the proposer (hexapod:
-  ``hexapod_training.make_proposer_steps``, G gaits imagined over ``horizon`` time points from one
-  start; reacher: ``training.make_proposer_steps``, ``proposer_batch`` images x G grid points).
+  ``hexapod_learner.make_proposer_steps``, G gaits imagined over ``horizon`` time points from one
+  start; reacher: ``reacher_learner.make_proposer_steps``, ``proposer_batch`` images x G grid points).
   Time per step.
 
 Compile time (AOT ``.lower().compile()``, or the simulators' own ``compile_seconds``) is reported
@@ -68,6 +68,14 @@ from mjx_affordance import platform
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 import env_throughput  # noqa: E402  (benchmarks/ is not a package)
+from mjx_affordance import registry
+from mjx_affordance.algorithm import dataset as dataset_lib
+from mjx_affordance.robots.hexapod import dataset as hexapod_dataset
+from mjx_affordance.robots.hexapod import learner as hexapod_learner
+from mjx_affordance.robots.hexapod import sim as hexapod_sim
+from mjx_affordance.robots.reacher import dataset as reacher_dataset
+from mjx_affordance.robots.reacher import learner as reacher_learner
+from mjx_affordance.robots.reacher import sim as reacher_sim
 
 ROBOTS = ("hexapod", "reacher")
 STAGES = ("collect", "predictor_epoch", "proposer_step")
@@ -131,22 +139,19 @@ class Hexapod:
     robot = "hexapod"
 
     def __init__(self, args):
-        from mjx_affordance import configs, hexapod_training
-
         self.args = args
         overrides = {}
         if args.playout_length is not None:  # a policy's horizon must fit in a playout
-            horizon = configs.hexapod_config(args.preset).horizon
+            horizon = registry.config("hexapod", args.preset).horizon
             overrides = {"playout_length": args.playout_length}
             overrides["horizon"] = min(horizon, args.playout_length)
-        self.config = configs.hexapod_config(args.preset, **overrides)
-        self.model = hexapod_training.make_hexapod_model(self.config)
-        self.params = hexapod_training.init_params(self.model, jax.random.key(args.seed))
-        self.opt = hexapod_training.make_optimizers(self.config)
+        self.config = registry.config("hexapod", args.preset, **overrides)
+        self.model = hexapod_learner.make_model(self.config)
+        self.params = hexapod_learner.init_params(self.model, jax.random.key(args.seed))
+        self.opt = hexapod_learner.make_optimizers(self.config)
 
     def _simulator(self, batch: int):
-        from mjx_affordance import hexapod_sim
-        from mjx_affordance.envs import hexapod_constants as HC
+        from mjx_affordance.robots.hexapod import constants as HC
 
         start = time.perf_counter()
         sim = hexapod_sim.HexapodSimulator(
@@ -161,7 +166,7 @@ class Hexapod:
         return sim, {"setup_s": setup_s, "compile_s": compile_s, "first_step_s": step_s}
 
     def _steps_per_playout(self) -> int:
-        from mjx_affordance.envs import hexapod_constants as HC
+        from mjx_affordance.robots.hexapod import constants as HC
 
         return self.config.playout_length * HC.N_SUBSTEPS
 
@@ -187,12 +192,11 @@ class Hexapod:
         return row | {"paper_s_measured": row["time_s"]}
 
     def predictor_epoch(self, size: int) -> dict:
-        from mjx_affordance import data, hexapod_training
-        from mjx_affordance.envs import hexapod_constants as HC
+        from mjx_affordance.robots.hexapod import constants as HC
 
         length, batch = self.config.playout_length, self.config.predictor_batch
         keys = jax.random.split(jax.random.key(self.args.seed), 4)
-        dataset = data.HexapodDataset(
+        dataset = hexapod_dataset.HexapodDataset(
             starts=0.1 * jax.random.normal(keys[0], (size, HC.SENSOR_SIZE)),
             actions=jax.random.uniform(
                 keys[1], (size, length, HC.ACTION_SIZE), minval=-0.25, maxval=0.25
@@ -200,8 +204,8 @@ class Hexapod:
             states=0.1 * jax.random.normal(keys[2], (size, length, HC.SENSOR_SIZE)),
             size=jnp.asarray(size, jnp.int32),
         )
-        order = hexapod_training.split_order(keys[3], dataset)
-        epoch = hexapod_training.make_predictor_epoch(
+        order = hexapod_learner.split_order(keys[3], dataset)
+        epoch = hexapod_learner.make_predictor_epoch(
             self.model, self.opt[0], batch, self.config.nll_form, test_size=0
         )
         params = self.params["predictor"]
@@ -212,10 +216,9 @@ class Hexapod:
         return _rates(row, (size // batch) * batch, None, self.robot)
 
     def proposer_step(self, n_steps: int) -> dict:
-        from mjx_affordance import hexapod_training
-        from mjx_affordance.envs import hexapod_constants as HC
+        from mjx_affordance.robots.hexapod import constants as HC
 
-        steps = hexapod_training.make_proposer_steps(self.model, self.opt[1], self.config, n_steps)
+        steps = hexapod_learner.make_proposer_steps(self.model, self.opt[1], self.config, n_steps)
         start = jnp.zeros(HC.SENSOR_SIZE).at[2].set(0.12)  # about the rest state (xy = 0)
         params = self.params["proposer"]
         call_args = (params, self.opt[1].init(params), self.params["predictor"], start)
@@ -236,31 +239,27 @@ class Reacher:
     robot = "reacher"
 
     def __init__(self, args):
-        from mjx_affordance import configs, training
-        from mjx_affordance.envs import reacher
+        from mjx_affordance.robots.reacher import env as reacher
 
         self.args = args
         overrides = {"sim_backend": "mjx"}
         if args.reacher_proposer_batch is not None:
             overrides["proposer_batch"] = args.reacher_proposer_batch
-        self.config = configs.reacher_config(args.preset, **overrides)
-        self.model = training.make_reacher_model(self.config)
-        self.params = training.init_params(self.model, jax.random.key(args.seed))
-        self.opt = training.make_optimizers(self.config)
+        self.config = registry.config("reacher", args.preset, **overrides)
+        self.model = reacher_learner.make_model(self.config)
+        self.params = reacher_learner.init_params(self.model, jax.random.key(args.seed))
+        self.opt = reacher_learner.make_optimizers(self.config)
         self.mjx_model = reacher.make_model()
 
     def _inputs(self, batch: int):
-        from mjx_affordance import data
-
         scene_key, action_key = jax.random.split(jax.random.key(self.args.seed))
-        scenes = jax.jit(data.sample_scenes, static_argnums=1)(scene_key, batch)
-        return scenes, data.random_actions(action_key, batch)
+        scenes = jax.jit(reacher_sim.sample_scenes, static_argnums=1)(scene_key, batch)
+        return scenes, reacher_sim.random_actions(action_key, batch)
 
     def collect(self, batch: int) -> dict:
-        from mjx_affordance import data
-        from mjx_affordance.envs import reacher_constants as RC
+        from mjx_affordance.robots.reacher import constants as RC
 
-        sim = data.make_reacher_simulator("mjx", batch)
+        sim = reacher_sim.make_simulator("mjx", batch)
         scenes, actions = self._inputs(batch)
         start = time.perf_counter()
         jax.block_until_ready(sim.outcomes(scenes, actions))  # compiles, then one call
@@ -270,9 +269,7 @@ class Reacher:
         return _rates(row, batch, RC.N_SUBSTEPS, self.robot)
 
     def images(self, batch: int) -> dict:
-        from mjx_affordance import data
-
-        sim = data.make_reacher_simulator("mjx", batch)
+        sim = reacher_sim.make_simulator("mjx", batch)
         scenes, _ = self._inputs(batch)
         start = time.perf_counter()
         jax.block_until_ready(sim.images(scenes))
@@ -282,12 +279,11 @@ class Reacher:
         return _rates(row, batch, None, self.robot)
 
     def _dataset(self, size: int):
-        from mjx_affordance import data
-        from mjx_affordance.envs import reacher_constants as RC
+        from mjx_affordance.robots.reacher import constants as RC
 
         keys = jax.random.split(jax.random.key(self.args.seed), 3)
         side = RC.IMAGE_SIZE
-        return data.ReacherDataset(
+        return reacher_dataset.ReacherDataset(
             images=jax.random.uniform(keys[0], (size, side, side)),
             actions=jax.random.uniform(keys[1], (size, RC.NUM_JOINTS), minval=-1.0, maxval=1.0),
             outcomes=jax.random.normal(keys[2], (size, RC.OUTCOME_SIZE)),
@@ -295,13 +291,11 @@ class Reacher:
         )
 
     def predictor_epoch(self, size: int) -> dict:
-        from mjx_affordance import training
-
         batch = self.config.predictor_batch
         dataset = self._dataset(size)
         key = jax.random.key(self.args.seed)
-        order = training.split_order(key, dataset)
-        epoch = training.make_predictor_epoch(self.model, self.opt[0], batch, test_size=0)
+        order = dataset_lib.split_order(key, dataset)
+        epoch = reacher_learner.make_predictor_epoch(self.model, self.opt[0], batch, test_size=0)
         params = self.params["predictor"]
         call_args = (params, self.opt[0].init(params), dataset, order, key)
         compiled, compile_s = _aot(epoch, *call_args)
@@ -310,9 +304,7 @@ class Reacher:
         return _rates(row, (size // batch) * batch, None, self.robot)
 
     def proposer_step(self, n_steps: int) -> dict:
-        from mjx_affordance import training
-
-        steps = training.make_proposer_steps(self.model, self.opt[1], self.config, n_steps)
+        steps = reacher_learner.make_proposer_steps(self.model, self.opt[1], self.config, n_steps)
         dataset = self._dataset(max(self.config.proposer_batch, 1000))
         params = self.params["proposer"]
         call_args = (params, self.opt[1].init(params), self.params["predictor"], dataset)

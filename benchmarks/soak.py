@@ -25,7 +25,9 @@ platform.configure()
 
 import jax  # noqa: E402
 
-from mjx_affordance import configs, evaluation, pipeline  # noqa: E402
+from mjx_affordance import configs  # noqa: E402
+from mjx_affordance.algorithm import evaluate as evaluation
+from mjx_affordance.algorithm import runs
 
 
 def rss_mib() -> float:
@@ -51,7 +53,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for run in range(args.runs):
             start = time.perf_counter()
-            pipeline.train(config, pathlib.Path(tmp) / "run", overwrite=True, show_progress=False)
+            runs.train(config, pathlib.Path(tmp) / "run", overwrite=True, show_progress=False)
             metrics = evaluation.evaluate_run(pathlib.Path(tmp) / "run")
             rows.append({
                 "run": run,

@@ -23,7 +23,7 @@ def strict_numerics():
 
 @pytest.fixture(scope="session")
 def reacher_model():
-    from mjx_affordance.envs import reacher
+    from mjx_affordance.robots.reacher import env as reacher
 
     return reacher.make_model()
 

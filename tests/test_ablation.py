@@ -10,8 +10,9 @@ import numpy as np
 import optax
 import pytest
 
-from mjx_affordance import ablation, ablation_results, configs, rollouts, rundir, training
-from mjx_affordance.envs import reacher
+from mjx_affordance import ablation, gradients, registry, rundir
+from mjx_affordance.robots.reacher import env as reacher
+from mjx_affordance.robots.reacher import learner as reacher_learner
 
 
 @pytest.mark.parametrize(
@@ -24,7 +25,7 @@ from mjx_affordance.envs import reacher
         ({"steps": 10, "eval_every": 3}, "multiple of eval_every"),
         ({"robot": "hexapod", "proposer_batch": 4}, "reacher setting"),
         ({"seed_batching": "pmap"}, "seed_batching"),
-        ({"gradient": rollouts.GradientOptions(truncate=0)}, "truncate must be"),
+        ({"gradient": gradients.GradientOptions(truncate=0)}, "truncate must be"),
     ],
 )
 def test_bad_settings_fail_with_the_field_name(fields, message):
@@ -40,7 +41,7 @@ def test_overrides_are_parsed_by_type():
     )  # fmt: skip
     assert config.modes == ("learned", "hybrid") and config.eval_every == 5 and config.fast_compile
     assert config.grid_side is None and config.robot == "hexapod"
-    assert config.gradient == rollouts.GradientOptions(
+    assert config.gradient == gradients.GradientOptions(
         clip_norm=10.0, segment=1, true_forward="accurate"
     )
     for bad, message in [("nope=1", "expected FIELD=VALUE"), ("seeds=two", "seeds takes a int"),
@@ -52,7 +53,7 @@ def test_overrides_are_parsed_by_type():
 def test_a_run_of_the_other_robot_is_refused_before_compiling(tmp_path):
     run = tmp_path / "run"
     run.mkdir()
-    (run / "config.json").write_text(configs.hexapod_config("tiny").to_json())
+    (run / "config.json").write_text(registry.config("hexapod", "tiny").to_json())
     rundir.write_marker(run, "train")
     with pytest.raises(ValueError, match="holds a hexapod run, not a reacher run"):
         ablation.run(ablation.AblationConfig(robot="reacher"), tmp_path / "out", run)
@@ -95,12 +96,14 @@ class _TinyReacher:
     probe)."""
 
     def __init__(self):
-        self.config = configs.reacher_config(
-            "tiny", grid_side=2, proposer_batch=2, encoder_hidden=8, proposer_hidden=8
+        self.config = registry.config(
+            "reacher", "tiny", grid_side=2, proposer_batch=2, encoder_hidden=8, proposer_hidden=8
         )
-        self.model = training.make_reacher_model(self.config)
+        self.model = reacher_learner.make_model(self.config)
         rng = np.random.default_rng(0)
-        shapes = jax.eval_shape(lambda k: training.init_params(self.model, k), jax.random.key(0))
+        shapes = jax.eval_shape(
+            lambda k: reacher_learner.init_params(self.model, k), jax.random.key(0)
+        )
         self.predictor = jax.tree.map(
             lambda s: jnp.asarray(rng.uniform(-0.3, 0.3, s.shape), jnp.float32),
             shapes["predictor"],
@@ -108,7 +111,7 @@ class _TinyReacher:
         scenes = jax.tree.map(lambda x: jnp.stack([x] * 4), reacher.empty_scene())
         images = jnp.asarray(rng.uniform(0, 0.2, (4, 24, 24)), jnp.float32)
         self.batch = ablation.SceneSet(images, scenes, jnp.asarray(4, jnp.int32))
-        self.optimizer = optax.apply_if_finite(training.proposer_optimizer(self.config), 10)
+        self.optimizer = optax.apply_if_finite(reacher_learner.proposer_optimizer(self.config), 10)
 
     def init_proposer(self, key):
         shapes = jax.eval_shape(self.model.nets.proposer.init, key)
@@ -120,7 +123,7 @@ class _TinyReacher:
         return self.predictor, self.batch
 
     def steps(self, mode, n):
-        steps = training.make_proposer_steps(self.model, self.optimizer, self.config, n)
+        steps = reacher_learner.make_proposer_steps(self.model, self.optimizer, self.config, n)
 
         def one(shared, params, opt_state, extra, key):
             params, opt_state, metrics = steps(params, opt_state, *shared, key)
@@ -135,7 +138,7 @@ class _TinyReacher:
         return 0
 
     def probe(self, proposer_params):
-        actions = jax.vmap(lambda p: training.propose_grid(
+        actions = jax.vmap(lambda p: reacher_learner.propose_grid(
             self.model, {"predictor": self.predictor, "proposer": p}, self.batch.images[0]
         ))(proposer_params)  # fmt: skip
         return np.asarray(jnp.std(actions, axis=(1, 2)))

@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
-from mjx_affordance import configs
-from mjx_affordance.envs import hexapod, physics
-from mjx_affordance.envs import hexapod_constants as C
+from mjx_affordance import physics
+from mjx_affordance.robots.hexapod import config as hexapod_config
+from mjx_affordance.robots.hexapod import constants as C
+from mjx_affordance.robots.hexapod import env as hexapod
 
 BATCH = 16  # worlds per batched call; every batched test uses this size (one compile each)
 N_ACTIONS = 5  # 10 gait cycles
@@ -260,7 +261,7 @@ def test_sensors_hand_computed(model):
     # With the body's velocities: the 24, then 0.2 * (linear xyz, angular xyz) of the free joint.
     data = data.replace(qvel=jnp.arange(model.nv, dtype=jnp.float32))
     v = hexapod.sensors(data, velocity=True)
-    assert v.shape == (configs.HexapodConfig(sensor_velocity=True).state_size,) == (30,)
+    assert v.shape == (hexapod_config.HexapodConfig(sensor_velocity=True).state_size,) == (30,)
     np.testing.assert_allclose(v[:24], s, rtol=1e-6)
     np.testing.assert_allclose(v[24:], 0.2 * np.arange(6), rtol=1e-6)
     np.testing.assert_allclose(hexapod.sensors_from_qpos(data.qpos, data.qvel), v, rtol=1e-6)

@@ -9,29 +9,28 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_affordance import (
-    cli,
-    configs,
-    control,
-    evaluation,
-    hexapod_pipeline,
-    hexapod_sim,
-    hexapod_training,
-    networks,
-    pipeline,
-)
+from mjx_affordance import cli, registry
+from mjx_affordance.algorithm import evaluate as evaluation
+from mjx_affordance.algorithm import runs
+from mjx_affordance.robots.hexapod import config as hexapod_config
+from mjx_affordance.robots.hexapod import control as hexapod_control
+from mjx_affordance.robots.hexapod import learner as hexapod_learner
+from mjx_affordance.robots.hexapod import networks as hexapod_networks
+from mjx_affordance.robots.hexapod import sim as hexapod_sim
+from mjx_affordance.robots.hexapod import stages as hexapod_stages
+from mjx_affordance.robots.hexapod import walk as hexapod_walk
 
 
-def tiny_config(**overrides) -> configs.HexapodConfig:
+def tiny_config(**overrides) -> hexapod_config.HexapodConfig:
     # Two cycles so that the proposer and walk data collection and the later-cycle schedule run too.
     defaults = {"max_cycles": 2, "proposer_steps": 300, "walk_playouts_per_cycle": 20}
-    return configs.hexapod_config("tiny", **{**defaults, **overrides})
+    return registry.config("hexapod", "tiny", **{**defaults, **overrides})
 
 
 @pytest.fixture(scope="module")
 def full_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("hexapod")
-    state = pipeline.train(tiny_config(agreement_tolerance=1e-9), out, show_progress=False)
+    state = runs.train(tiny_config(agreement_tolerance=1e-9), out, show_progress=False)
     return out, state
 
 
@@ -59,17 +58,17 @@ def test_tiny_cycles_run_end_to_end(full_run):
 
 
 def test_agreement_stops_the_cycles():
-    experiment = hexapod_pipeline.HexapodExperiment(tiny_config(min_cycles=1, max_cycles=5))
-    assert not experiment.finished([])
-    assert experiment.finished([{"agreement": 0.05}])  # <= the default tolerance 0.1
-    assert not experiment.finished([{"agreement": 0.5}])
-    late = hexapod_pipeline.HexapodExperiment(tiny_config(min_cycles=2, max_cycles=5))
+    stages = hexapod_stages.HexapodStages(tiny_config(min_cycles=1, max_cycles=5))
+    assert not stages.finished([])
+    assert stages.finished([{"agreement": 0.05}])  # <= the default tolerance 0.1
+    assert not stages.finished([{"agreement": 0.5}])
+    late = hexapod_stages.HexapodStages(tiny_config(min_cycles=2, max_cycles=5))
     assert not late.finished([{"agreement": 0.0}])  # min_cycles first
     assert late.finished([{"agreement": 0.9}] * 5)  # max_cycles
     # With a fold tolerance the true grid must also be untangled enough.
     folded = {"agreement": 0.05, "true_fold_fraction": 0.14}
-    assert experiment.finished([folded])  # no fold condition by default
-    strict = hexapod_pipeline.HexapodExperiment(tiny_config(min_cycles=1, fold_tolerance=0.1))
+    assert stages.finished([folded])  # no fold condition by default
+    strict = hexapod_stages.HexapodStages(tiny_config(min_cycles=1, fold_tolerance=0.1))
     assert not strict.finished([folded])
     assert strict.finished([{**folded, "true_fold_fraction": 0.1}])
 
@@ -77,7 +76,7 @@ def test_agreement_stops_the_cycles():
 def test_grid_agreement_by_hand():
     actual = np.array([[0.0, 0.0], [4.0, 0.0], [0.0, 2.0]])
     predicted = actual + np.array([[0.0, 1.0], [0.0, 0.0], [3.0, 4.0]])
-    values = hexapod_pipeline.grid_agreement(predicted, actual)
+    values = hexapod_stages.grid_agreement(predicted, actual)
     assert values["pred_error_median"] == 1.0 and values["true_max_displacement"] == 4.0
     assert values["agreement"] == 0.25
 
@@ -86,13 +85,13 @@ def test_resume_matches_uninterrupted(full_run, tmp_path):
     _, reference = full_run
     out = tmp_path / "resumed"
     config = tiny_config(agreement_tolerance=1e-9)
-    pipeline.train(config, out, show_progress=False, max_stages=1)
-    resumed = pipeline.train(config, out, resume=True, show_progress=False)
+    runs.train(config, out, show_progress=False, max_stages=1)
+    resumed = runs.train(config, out, resume=True, show_progress=False)
     for a, b in zip(jax.tree.leaves(reference["params"]), jax.tree.leaves(resumed["params"]),
                     strict=True):  # fmt: skip
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
     # A finished run resumes to itself without recompiling or training.
-    again = pipeline.train(config, out, resume=True, show_progress=False)
+    again = runs.train(config, out, resume=True, show_progress=False)
     assert len(json.loads((out / "history.json").read_text())) == 2
     for a, b in zip(jax.tree.leaves(again["params"]), jax.tree.leaves(resumed["params"]),
                     strict=True):  # fmt: skip
@@ -121,13 +120,13 @@ def test_evaluate_writes_metrics_figures_and_video(full_run):
 
 def test_walk_replan_modes_and_the_true_planner(full_run):
     out, _ = full_run
-    config, experiment, state = pipeline.load_run(out)
-    model, params = experiment.model, state["params"]
+    config, stages, state = runs.load_run(out)
+    model, params = stages.model, state["params"]
     sim = hexapod_sim.make_simulator(config, model.nets.proposer.apply, model.grid)
     targets = np.array([[0.4, -0.3], [-0.2, 0.5]], np.float32)[: config.walk_targets]
 
     def walk_to(goals=targets, **kwargs):
-        return control.walk_to_targets(config, model, params, sim, goals, **kwargs)
+        return hexapod_walk.walk_to_targets(config, model, params, sim, goals, **kwargs)
 
     walks = {
         "continue": walk_to(),
@@ -163,7 +162,7 @@ def test_walk_replan_modes_and_the_true_planner(full_run):
     fine = walk_to(planner="measured", measure_side=2 * config.grid_side)
     assert np.all(np.isfinite(fine["error"])) and np.all(np.abs(fine["omegas"]) <= 1)
     # A map measured once and passed in walks as the one measured inside.
-    fine_map = control.measured_map(config, model, params, sim, 2 * config.grid_side)
+    fine_map = hexapod_control.measured_map(config, model, params, sim, 2 * config.grid_side)
     assert fine_map.shape == (4 * config.grid_side**2, 2)
     again = walk_to(planner="measured", measure_side=2 * config.grid_side, measured=fine_map)
     np.testing.assert_array_equal(again["omegas"], fine["omegas"])
@@ -172,7 +171,7 @@ def test_walk_replan_modes_and_the_true_planner(full_run):
     with pytest.raises(ValueError, match="got shape .* with planner 'learned'"):
         walk_to(measured=outcome["displacement"])
     with pytest.raises(ValueError, match="measure_side must be an integer >= 2; got 1"):
-        control.measured_map(config, model, params, sim, 1)
+        hexapod_control.measured_map(config, model, params, sim, 1)
     # measured_then_learned holds the measured omega, then re-plans the last time point through
     # the predictor; holding none is the learned planner.
     then = walk_to(planner="measured_then_learned")
@@ -196,67 +195,69 @@ def test_walk_carries_the_predictors_raw_sigma(full_run):
     """sigma="carry" starts each re-plan from the predictor's raw sigma after the executed
     actions; "reset" from the rest state's."""
     out, _ = full_run
-    config, experiment, state = pipeline.load_run(out)
-    model, params = experiment.model, state["params"]
+    config, stages, state = runs.load_run(out)
+    model, params = stages.model, state["params"]
     sim = hexapod_sim.make_simulator(config, model.nets.proposer.apply, model.grid)
     target = np.array([[0.4, -0.3]], np.float32)
-    base = control.make_planner(config, model)
+    base = hexapod_control.make_planner(config, model)
 
     def probe(params, state, origin, target, steps_left, raw_sigma=None):  # omega shows sigma
         _, action, grid = base(params, state, origin, target, steps_left, raw_sigma)
         return jnp.tanh(raw_sigma[:2]), action, grid
 
     def omegas(sigma):
-        walk = control.walk_to_targets(config, model, params, sim, target, plan=probe, sigma=sigma)
+        walk = hexapod_walk.walk_to_targets(
+            config, model, params, sim, target, plan=probe, sigma=sigma
+        )
         return walk["omegas"][0]
 
-    initial = np.tanh(networks.INITIAL_RAW_SIGMA)
+    initial = np.tanh(hexapod_networks.INITIAL_RAW_SIGMA)
     np.testing.assert_allclose(omegas("reset"), initial, rtol=1e-6)
     carried = omegas("carry")
     np.testing.assert_allclose(carried[0], initial, rtol=1e-6)
     start = sim.sensors(sim.start_batch(1))[0]
-    raw0 = jnp.full_like(start, networks.INITIAL_RAW_SIGMA)
+    raw0 = jnp.full_like(start, hexapod_networks.INITIAL_RAW_SIGMA)
     _, action, _ = base(params, start, start, target[0], config.horizon, raw0)
-    raw1 = control.make_sigma_step(model)(params, start, start, raw0, action)
+    raw1 = hexapod_control.make_sigma_step(model)(params, start, start, raw0, action)
     np.testing.assert_allclose(carried[1], np.tanh(raw1[:2]), rtol=1e-5, atol=1e-6)
     assert np.abs(carried[1:] - initial).max() > 1e-4
     with pytest.raises(ValueError, match="sigma must be one of"):
-        control.walk_to_targets(config, model, params, sim, target, sigma="keep")
+        hexapod_walk.walk_to_targets(config, model, params, sim, target, sigma="keep")
 
 
 def test_walk_playouts_are_the_controllers_own_walks(full_run):
     """A walk playout's first leg is walk_to_targets' learned walk to its target (noise 0), its
     later legs start from where the last ended, and noise moves each action by at most n."""
     out, _ = full_run
-    config, experiment, state = pipeline.load_run(out)
-    model, params = experiment.model, state["params"]
+    config, stages, state = runs.load_run(out)
+    model, params = stages.model, state["params"]
     sim = hexapod_sim.make_simulator(config, model.nets.proposer.apply, model.grid, batch=3)
-    planner = control.batched_planner(config, model, config.walk_replan, config.walk_sigma)
+    planner = hexapod_control.batched_planner(config, model, config.walk_replan, config.walk_sigma)
     key = jax.random.key(5)
-    walks = control.walk_playouts(config, model, params, sim, key, planner, noise=0.0)
+    walks = hexapod_walk.walk_playouts(config, model, params, sim, key, planner, noise=0.0)
     length, horizon, s = config.playout_length, config.horizon, config.state_size
     assert walks["starts"].shape == (3, s) and np.all(np.asarray(walks["starts"][:, :2]) == 0)
     assert walks["actions"].shape == (3, length, 36) and walks["states"].shape == (3, length, s)
     assert walks["targets"].shape == (3, 2, 2) and walks["error"].shape == (3, 2)
-    walk = control.walk_to_targets(config, model, params, sim, walks["targets"][:, 0])
-    first = np.asarray(hexapod_training.displacement(walks["states"][:, :horizon], walks["starts"]))
+    walk = hexapod_walk.walk_to_targets(config, model, params, sim, walks["targets"][:, 0])
+    first = np.asarray(hexapod_learner.displacement(walks["states"][:, :horizon], walks["starts"]))
     np.testing.assert_allclose(first, walk["path"][:, 1:], atol=1e-4)
     np.testing.assert_allclose(walks["error"][:, 0], walk["error"], atol=1e-4)
     # The second leg's error is measured from where the first leg ended.
     moved = first[:, -1] + np.asarray(walks["targets"][:, 1])
-    last = np.asarray(hexapod_training.displacement(walks["states"][:, -1], walks["starts"]))
+    last = np.asarray(hexapod_learner.displacement(walks["states"][:, -1], walks["starts"]))
     np.testing.assert_allclose(np.linalg.norm(last - moved, axis=-1), walks["error"][:, 1],
                                atol=1e-4)  # fmt: skip
-    noisy = control.walk_playouts(config, model, params, sim, key, planner, noise=0.05)
+    noisy = hexapod_walk.walk_playouts(config, model, params, sim, key, planner, noise=0.05)
     np.testing.assert_allclose(noisy["targets"][:, 0], walks["targets"][:, 0], atol=1e-6)
     change = np.abs(np.asarray(noisy["actions"][:, 0] - walks["actions"][:, 0]))
     assert 0 < change.max() <= 0.05 + 1e-6
 
 
 def _benchmark(name: str):
-    """A script of benchmarks/ as a module."""
-    path = pathlib.Path(__file__).parents[1] / "benchmarks" / f"{name}.py"
-    spec = importlib.util.spec_from_file_location(f"benchmarks_{name}", path)
+    """A script of studies/ as a module."""
+    path = pathlib.Path(__file__).parents[1] / "studies" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(f"studies_{name}", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
@@ -288,21 +289,23 @@ def test_walk_benchmarks_agree_at_their_ends(full_run, tmp_path):
 def test_velocity_sensors_run_end_to_end(tmp_path):
     # The 30-number state (the body's velocities after the 24 sensors): recorded, learned, walked.
     config = tiny_config(sensor_velocity=True, max_cycles=1, proposer_steps=50)
-    state = pipeline.train(config, tmp_path, show_progress=False)
+    state = runs.train(config, tmp_path, show_progress=False)
     dataset = state["dataset"]
     assert dataset.starts.shape[-1] == dataset.states.shape[-1] == config.state_size == 30
     recorded = np.asarray(dataset.states[: int(dataset.size)])
     assert np.all(np.isfinite(recorded)) and np.abs(recorded[..., 24:]).max() > 0.01
     assert np.abs(recorded[:, 0, 24:] - recorded[:, -1, 24:]).max() > 0.01  # it changes
-    config, experiment, state = pipeline.load_run(tmp_path)
-    model, params = experiment.model, state["params"]
+    config, stages, state = runs.load_run(tmp_path)
+    model, params = stages.model, state["params"]
     assert model.sensor_velocity
     sim = hexapod_sim.make_simulator(config, model.nets.proposer.apply, model.grid)
     data, states = sim.step(sim.start_batch(2), jnp.full((2, 36), 0.2))
     rows = np.asarray(data)
-    nq = sim.mj_model.nq
+    nq = sim.worlds.mj_model.nq
     np.testing.assert_allclose(states[:, 24:], 0.2 * rows[:, 1 + nq : 1 + nq + 6], rtol=1e-5)
-    walk = control.walk_to_targets(config, model, params, sim, np.array([[0.4, -0.3]], np.float32))
+    walk = hexapod_walk.walk_to_targets(
+        config, model, params, sim, np.array([[0.4, -0.3]], np.float32)
+    )
     assert walk["path"].shape == (1, config.horizon + 1, 2) and np.isfinite(walk["error"]).all()
 
 

@@ -1,4 +1,4 @@
-"""HexapodSimulator: shapes, relativity, parity with hexapod.rollout, closed loop, grid, figures.
+"""The hexapod simulator: shapes, relativity, parity with hexapod.rollout, closed loop, grid, figures.
 
 One simulator (tiny preset, batch = G = 9 worlds) serves every test, so its one physics program
 (one time point for 9 worlds) is compiled once; hexapod.rollout adds one more (one world).
@@ -12,17 +12,22 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_affordance import configs, grid, hexapod_sim, networks, viz
-from mjx_affordance.envs import hexapod
-from mjx_affordance.envs import hexapod_constants as C
+from mjx_affordance import grid, physics, registry, viz
+from mjx_affordance.robots.hexapod import constants as C
+from mjx_affordance.robots.hexapod import env as hexapod
+from mjx_affordance.robots.hexapod import figures as hexapod_figures
+from mjx_affordance.robots.hexapod import networks as hexapod_networks
+from mjx_affordance.robots.hexapod import sim as hexapod_sim
 
-CONFIG = configs.hexapod_config("tiny")  # 3 x 3 grid, horizon 2, playouts of 3 time points
+# 3 x 3 grid, horizon 2, playouts of 3 time points; MJX physics (the C backend: MUJOCO below).
+CONFIG = registry.config("hexapod", "tiny", sim_backend="mjx")
+MUJOCO = dataclasses.replace(CONFIG, sim_backend="mujoco")
 G = CONFIG.grid_side**2
 
 
 @pytest.fixture(scope="module")
 def proposer():
-    nets = networks.make_hexapod_networks(
+    nets = hexapod_networks.make_networks(
         CONFIG.predictor_hidden, CONFIG.proposer_hidden, action_scale=CONFIG.action_scale
     )
     return nets.proposer.apply, nets.proposer.init(jax.random.key(0))
@@ -31,7 +36,7 @@ def proposer():
 @pytest.fixture(scope="module")
 def sim(proposer):
     control_grid = grid.make_control_grid(CONFIG.grid_side)
-    return hexapod_sim.HexapodSimulator(CONFIG, proposer[0], control_grid, batch=G)
+    return hexapod_sim.Simulator(CONFIG, proposer[0], control_grid, batch=G)
 
 
 @pytest.fixture(scope="module")
@@ -189,20 +194,20 @@ def test_grouped_vmap_matches_vmap():
         return {"a": 2.0 * x + y.sum(), "b": x.sum() * y}
 
     x, y = jnp.arange(10.0 * 3).reshape(10, 3), jnp.arange(10.0 * 2).reshape(10, 2)
-    grouped = jax.jit(hexapod_sim._grouped_vmap(fn, 4))(x, y)
+    grouped = jax.jit(physics.grouped_vmap(fn, 4))(x, y)
     plain = jax.vmap(fn)(x, y)
     jax.tree.map(np.testing.assert_allclose, grouped, plain)
     # nv = 24: a Cholesky costs 24^3 / 3 = 4608 flops; 43 * 4608 = 198 144 < 2e5 <= 44 * 4608.
-    assert hexapod_sim._serial_lapack_worlds(24) == 43
+    assert physics.serial_lapack_worlds(24) == 43
 
 
 def test_bad_grid_is_rejected(proposer):
     with pytest.raises(ValueError, match=r"\(G, 2\)"):
-        hexapod_sim.HexapodSimulator(CONFIG, proposer[0], jnp.zeros((4, 3)))
+        hexapod_sim.Simulator(CONFIG, proposer[0], jnp.zeros((4, 3)))
 
 
 def test_feet_at_rest_are_at_radius_2_5(sim):
-    feet = viz.hexapod_feet_xy(np.asarray(sim.start_data.qpos))
+    feet = hexapod_figures.hexapod_feet_xy(np.asarray(sim.start_data.qpos))
     assert feet.shape == (C.NUM_LEGS, 2)
     radius = np.linalg.norm(feet - np.asarray(sim.start_data.qpos[:2]), axis=-1)
     np.testing.assert_allclose(radius, 2.5, atol=0.05)  # the settled joints are ~0
@@ -210,15 +215,17 @@ def test_feet_at_rest_are_at_radius_2_5(sim):
 
 def test_figure_and_video_files(outcomes, tmp_path):
     actual = np.asarray(outcomes["displacement"])
-    path = viz.plot_hexapod_grid(
+    path = hexapod_figures.plot_hexapod_grid(
         actual, actual + 0.1, CONFIG.grid_side, np.asarray(outcomes["trajectory"]),
         tmp_path / "grid.png", title="tiny",
     )  # fmt: skip
     assert path.stat().st_size > 1000
-    path = viz.plot_hexapod_grid(actual, None, CONFIG.grid_side, None, tmp_path / "one.png")
+    path = hexapod_figures.plot_hexapod_grid(
+        actual, None, CONFIG.grid_side, None, tmp_path / "one.png"
+    )
     assert path.stat().st_size > 1000
     qpos = np.asarray(outcomes["qpos"][:4, ::20])  # 4 gaits, 2 frames
-    path = viz.hexapod_gaits_video(
+    path = hexapod_figures.hexapod_gaits_video(
         qpos, tmp_path / "gaits.gif", renderer="matplotlib", tile=(48, 48)
     )
     assert path.suffix == ".gif" and path.stat().st_size > 100
@@ -228,7 +235,9 @@ def test_figure_and_video_files(outcomes, tmp_path):
     # .mp4 needs an ffmpeg binary (PATH or the imageio-ffmpeg wheel); without one, a .gif.
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
-        path = viz.hexapod_gaits_video(qpos, tmp_path / "gaits.mp4", renderer="matplotlib")
+        path = hexapod_figures.hexapod_gaits_video(
+            qpos, tmp_path / "gaits.mp4", renderer="matplotlib"
+        )
     assert path.suffix == (".gif" if viz._ffmpeg_path() is None else ".mp4")
     assert path.stat().st_size > 100
 
@@ -236,7 +245,7 @@ def test_figure_and_video_files(outcomes, tmp_path):
 @pytest.fixture(scope="module")
 def c_sim(proposer):
     control_grid = grid.make_control_grid(CONFIG.grid_side)
-    return hexapod_sim.MujocoHexapodSimulator(CONFIG, proposer[0], control_grid, batch=G)
+    return hexapod_sim.Simulator(MUJOCO, proposer[0], control_grid, batch=G)
 
 
 def test_c_mujoco_backend_agrees_with_mjx(sim, c_sim, proposer, random_playouts, outcomes):
@@ -263,9 +272,9 @@ def test_c_mujoco_backend_agrees_with_mjx(sim, c_sim, proposer, random_playouts,
 
 
 def test_unstable_c_hexapod_world_gives_nan(proposer):
-    c_sim = hexapod_sim.MujocoHexapodSimulator(CONFIG, proposer[0], grid.make_control_grid(2))
+    c_sim = hexapod_sim.Simulator(MUJOCO, proposer[0], grid.make_control_grid(2))
     worlds = c_sim.start_batch(2)
-    worlds[1, 1 + c_sim.mj_model.nq :] = 1e12  # absurd velocities: C MuJoCo resets the world
+    worlds[1, 1 + c_sim.worlds.mj_model.nq :] = 1e12  # absurd velocities: C MuJoCo resets the world
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         _, states = c_sim.step(worlds, np.zeros((2, C.ACTION_SIZE), np.float32))
@@ -273,10 +282,10 @@ def test_unstable_c_hexapod_world_gives_nan(proposer):
 
 
 def test_hexapod_backend_selection(proposer):
-    tiny = configs.hexapod_config("tiny")
+    tiny = registry.config("hexapod", "tiny")
     assert tiny.sim_backend == "auto"
     control_grid = grid.make_control_grid(2)
     made = hexapod_sim.make_simulator(tiny, proposer[0], control_grid)
-    assert type(made) is hexapod_sim.MujocoHexapodSimulator and made.backend == "mujoco"
+    assert made.backend == "mujoco" and made.worlds.backend == "mujoco"
     with pytest.raises(ValueError, match="sim_backend must be one of"):
-        configs.hexapod_config("tiny", sim_backend="warp")
+        registry.config("hexapod", "tiny", sim_backend="warp")

@@ -1,4 +1,4 @@
-"""Tests of hexapod_training.py: rollout gradients, closed loop, losses, epochs, latch, planning."""
+"""Tests of hexapod_learner.py: rollout gradients, closed loop, losses, epochs, latch, planning."""
 
 import dataclasses
 
@@ -7,15 +7,20 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_affordance import configs, grid, losses, networks
-from mjx_affordance import hexapod_training as ht
+from mjx_affordance import grid, losses, networks, registry
+from mjx_affordance.algorithm import dataset as dataset_lib
+from mjx_affordance.robots.hexapod import control as hexapod_control
+from mjx_affordance.robots.hexapod import dataset as hexapod_dataset
+from mjx_affordance.robots.hexapod import dynamics as hexapod_dynamics
+from mjx_affordance.robots.hexapod import learner as hexapod_learner
+from mjx_affordance.robots.hexapod import networks as hexapod_networks
 
 # Rank promotion "raise" for the whole module (the fixture is in conftest.py).
 pytestmark = pytest.mark.usefixtures("strict_numerics")
 
 # Tiny widths and a 3 x 3 grid keep every compile short.
 CONFIG = dataclasses.replace(
-    configs.hexapod_config("tiny"), predictor_hidden=16, proposer_hidden=16, proposer_lr=1e-2
+    registry.config("hexapod", "tiny"), predictor_hidden=16, proposer_hidden=16, proposer_lr=1e-2
 )
 LENGTH = 3  # time points of the synthetic playouts
 NETS = ("predictor", "proposer")
@@ -29,7 +34,7 @@ def _key(seed: int) -> jax.Array:
 
 @pytest.fixture(scope="module")
 def model():
-    return ht.make_hexapod_model(CONFIG)
+    return hexapod_learner.make_model(CONFIG)
 
 
 def _uniform_params(net: networks.Network, rng: np.random.Generator) -> dict:
@@ -55,7 +60,7 @@ def params(model):
 @pytest.fixture(scope="module")
 def imagine(model):
     """imagine_grid over 2 time points, jitted once for every test."""
-    return jax.jit(lambda p, s: ht.imagine_grid(model, p, s, 2))
+    return jax.jit(lambda p, s: hexapod_dynamics.imagine_grid(model, p, s, 2))
 
 
 def _normal(seed: int, *shape: int, scale: float = 1.0) -> np.ndarray:
@@ -72,15 +77,19 @@ def _rest_state(seed: int) -> np.ndarray:
 
 def test_model_and_helpers(model, params):
     assert model.grid.shape == (9, 2) and model.side == 3 and model.symmetric
-    shapes = jax.eval_shape(lambda key: ht.init_params(model, key), _key(0))
+    shapes = jax.eval_shape(lambda key: hexapod_learner.init_params(model, key), _key(0))
     assert jax.tree.map(lambda x: x.shape, shapes) == jax.tree.map(np.shape, params)
     # Sensors 0:2 are 0.1 * xy: (0.3 - 0.1, -0.2 - 0.0) / 0.1 = (2, -2), per grid point and step.
     start = np.array([0.1, 0.0, 5.0])
     states = np.broadcast_to(np.array([0.3, -0.2, 7.0]), (4, 2, 3))
-    np.testing.assert_allclose(ht.displacement(states, start), np.full((4, 2, 2), [2.0, -2.0]))
-    assert ht.held_out_size(CONFIG) == 2  # 40 random playouts // 20
-    assert ht.held_out_size(configs.hexapod_config("paper")) == 500  # 10 000 // 20, capped
-    predictor_opt, _ = ht.make_optimizers(CONFIG)
+    np.testing.assert_allclose(
+        hexapod_learner.displacement(states, start), np.full((4, 2, 2), [2.0, -2.0])
+    )
+    assert hexapod_learner.held_out_size(CONFIG) == 2  # 40 random playouts // 20
+    assert (
+        hexapod_learner.held_out_size(registry.config("hexapod", "paper")) == 500
+    )  # 10 000 // 20, capped
+    predictor_opt, _ = hexapod_learner.make_optimizers(CONFIG)
     state = predictor_opt.init({"w": jnp.zeros(3)})
     np.testing.assert_allclose(state.hyperparams["learning_rate"], CONFIG.predictor_lr)
 
@@ -100,7 +109,7 @@ def test_rollout_gradient_matches_finite_differences(model, params):
         targets = jnp.asarray(rng.normal(size=(3, 24)))
 
         def rollout_loss(args):
-            means, raw_sigmas = ht.predict_rollout(model, *args)
+            means, raw_sigmas = hexapod_learner.predict_rollout(model, *args)
             return jnp.mean((means - targets) ** 2) + jnp.mean(raw_sigmas**2)
 
         grad = jax.jit(jax.grad(rollout_loss))(args)
@@ -143,13 +152,15 @@ def test_predictor_loss_equals_hand_written_unroll(model, params):
     targets = _normal(7, 2, LENGTH, 24)
     key = jax.random.key(8)  # threefry: its draws do not change under vmap (unsafe_rbg's do)
     loss, metrics = jax.jit(
-        lambda p, k: ht.predictor_loss(model, p, starts, actions, targets, k, "standard")
+        lambda p, k: hexapod_learner.predictor_loss(
+            model, p, starts, actions, targets, k, "standard"
+        )
     )(params["predictor"], key)
     # By hand: playout b uses split(key, B)[b], step t uses split(that, T)[t].
     step = jax.jit(model.nets.predictor.apply)
     means, raw_sigmas = [], []
     for b, playout_key in enumerate(jax.random.split(key, 2)):
-        state, raw = starts[b], np.full(24, networks.INITIAL_RAW_SIGMA, np.float32)
+        state, raw = starts[b], np.full(24, hexapod_networks.INITIAL_RAW_SIGMA, np.float32)
         for t, step_key in enumerate(jax.random.split(playout_key, LENGTH)):
             state, raw = step(params["predictor"], state, raw, actions[b, t], key=step_key)
             means.append(state)
@@ -166,7 +177,9 @@ def test_predictor_loss_mid_starts_unroll_from_recorded_states(model, params):
     targets = _normal(7, 2, LENGTH, 24)
     key = jax.random.key(8)
     loss, metrics = jax.jit(
-        lambda p, k: ht.predictor_loss(model, p, starts, actions, targets, k, "standard", 1.0)
+        lambda p, k: hexapod_learner.predictor_loss(
+            model, p, starts, actions, targets, k, "standard", 1.0
+        )
     )(params["predictor"], key)
     # Every playout starts mid-way (probability 1): from its recorded state after time point k,
     # k in 1..T-1 from the key's second split, with the raw sigma reset; the loss covers the
@@ -178,7 +191,7 @@ def test_predictor_loss_mid_starts_unroll_from_recorded_states(model, params):
     sq_errors, variances = [], []
     for b, playout_key in enumerate(jax.random.split(noise_key, 2)):
         k = offsets[b]
-        state, raw = targets[b, k - 1], np.full(24, networks.INITIAL_RAW_SIGMA, np.float32)
+        state, raw = targets[b, k - 1], np.full(24, hexapod_networks.INITIAL_RAW_SIGMA, np.float32)
         for t, step_key in enumerate(jax.random.split(playout_key, LENGTH)[: LENGTH - k]):
             state, raw = step(params["predictor"], state, raw, actions[b, k + t], key=step_key)
             sq_errors.append((state - targets[b, k + t]) ** 2)
@@ -188,14 +201,14 @@ def test_predictor_loss_mid_starts_unroll_from_recorded_states(model, params):
     np.testing.assert_allclose(metrics["mse"], np.mean(sq_error), rtol=1e-5)
 
 
-def _linear_dataset(capacity: int, size: int) -> ht.HexapodDataset:
+def _linear_dataset(capacity: int, size: int) -> hexapod_dataset.HexapodDataset:
     """Playouts of fixed random dynamics state_t+1 = state_t + 0.1 tanh(action_t @ W)."""
     weights = _normal(9, 36, 24, scale=0.5)
     starts = np.stack([_rest_state(10 + i) for i in range(capacity)])
     actions = np.random.default_rng(11).uniform(-0.25, 0.25, (capacity, LENGTH, 36))
     steps = 0.1 * np.tanh(actions @ weights)
     states = starts[:, None] + np.cumsum(steps, axis=1)
-    return ht.HexapodDataset(
+    return hexapod_dataset.HexapodDataset(
         starts=jnp.asarray(starts, jnp.float32),
         actions=jnp.asarray(actions, jnp.float32),
         states=jnp.asarray(states, jnp.float32),
@@ -203,7 +216,9 @@ def _linear_dataset(capacity: int, size: int) -> ht.HexapodDataset:
     )
 
 
-def _poison(dataset: ht.HexapodDataset, rows: np.ndarray) -> ht.HexapodDataset:
+def _poison(
+    dataset: hexapod_dataset.HexapodDataset, rows: np.ndarray
+) -> hexapod_dataset.HexapodDataset:
     """The dataset with NaN in every field of the rows where ``rows`` [capacity] is True."""
     nan_where = lambda x: jnp.where(rows.reshape((-1,) + (1,) * (x.ndim - 1)), jnp.nan, x)
     return dataset.replace(
@@ -215,11 +230,13 @@ def _poison(dataset: ht.HexapodDataset, rows: np.ndarray) -> ht.HexapodDataset:
 
 def test_predictor_epoch_learns_and_reads_only_training_rows(model, params):
     capacity, size, test_size, batch = 40, 32, 8, 8  # 3 training batches per epoch
-    predictor_opt, _ = ht.make_optimizers(CONFIG)
-    epoch = jax.jit(ht.make_predictor_epoch(model, predictor_opt, batch, "standard", test_size))
-    test_metrics = jax.jit(ht.make_test_metrics(model, test_size))
+    predictor_opt, _ = hexapod_learner.make_optimizers(CONFIG)
+    epoch = jax.jit(
+        hexapod_learner.make_predictor_epoch(model, predictor_opt, batch, "standard", test_size)
+    )
+    test_metrics = jax.jit(hexapod_learner.make_test_metrics(model, test_size))
     dataset = _linear_dataset(capacity, size)
-    order = ht.split_order(_key(12), dataset)
+    order = dataset_lib.split_order(_key(12), dataset)
     assert sorted(np.asarray(order[:size]).tolist()) == list(range(size))  # valid rows first
     opt_state = predictor_opt.init(params["predictor"])
     hyperparams = {**opt_state.hyperparams, "learning_rate": jnp.asarray(1e-2, jnp.float32)}
@@ -234,7 +251,9 @@ def test_predictor_epoch_learns_and_reads_only_training_rows(model, params):
     )
     assert all(np.all(np.isfinite(leaf)) for leaf in jax.tree.leaves((trained, metrics)))
     # With the same key, rows added later may join the held-out set but no earlier training row.
-    later = ht.split_order(_key(12), dataset.replace(size=jnp.asarray(capacity, jnp.int32)))
+    later = dataset_lib.split_order(
+        _key(12), dataset.replace(size=jnp.asarray(capacity, jnp.int32))
+    )
     assert set(np.asarray(later[:test_size])) <= set(np.flatnonzero(unread))
 
     before = test_metrics(params["predictor"], dataset, order)
@@ -260,7 +279,7 @@ def test_predictor_epoch_learns_and_reads_only_training_rows(model, params):
     rows = np.asarray(order[:test_size])
     starts, states = np.asarray(dataset.starts)[rows], np.asarray(dataset.states)[rows]
     sq_error = (states - starts[:, None]) ** 2
-    variance = float(losses.variance_from_raw(jnp.asarray(networks.INITIAL_RAW_SIGMA)))
+    variance = float(losses.variance_from_raw(jnp.asarray(hexapod_networks.INITIAL_RAW_SIGMA)))
     final_xy = (states[:, -1, :2] - starts[:, :2]) / 0.1  # predicted displacement is 0
     np.testing.assert_allclose(metrics["mse"], np.mean(sq_error), rtol=1e-5)
     np.testing.assert_allclose(metrics["final_mse"], np.mean(sq_error[:, -1]), rtol=1e-5)
@@ -275,8 +294,9 @@ def test_predictor_epoch_learns_and_reads_only_training_rows(model, params):
 def test_proposer_steps_spread_the_grid_and_latch_the_regulariser(model, params):
     # Threshold 0.2 (physical units): this random predictor's initial grid spacing is ~0.001.
     config = dataclasses.replace(CONFIG, regulariser_on_spacing=0.2, sigma_alpha=0.01)
-    _, proposer_opt = ht.make_optimizers(config)
-    steps = jax.jit(ht.make_proposer_steps(model, proposer_opt, config, 30))
+    _, proposer_opt = hexapod_learner.make_optimizers(config)
+    rollout = hexapod_dynamics.make_learned(config.horizon)
+    steps = jax.jit(hexapod_learner.make_proposer_steps(model, proposer_opt, config, 30, rollout))
     start = _rest_state(13)
     _, _, on, metrics = steps(
         params["proposer"],
@@ -300,12 +320,14 @@ def test_proposer_steps_spread_the_grid_and_latch_the_regulariser(model, params)
 
 
 def test_plan_omega_reaches_a_target_inside_the_predicted_grid(model, params, imagine):
-    plan = jax.jit(lambda p, s, t: ht.plan_omega(model, p, s, t, 2))
+    plan = jax.jit(lambda p, s, t: hexapod_control.plan_omega(model, p, s, t, 2))
     interpolate = jax.jit(grid.bilinear_outcome, static_argnums=2)
     state = _rest_state(15)
     _, predicted_before = plan(params, state, jnp.zeros(2))
     _, means, _ = imagine(params, state)
-    np.testing.assert_allclose(predicted_before, ht.displacement(means[:, -1], state), atol=1e-6)
+    np.testing.assert_allclose(
+        predicted_before, hexapod_learner.displacement(means[:, -1], state), atol=1e-6
+    )
     # A target interpolated inside the predicted grid is reproduced by the returned omega.
     target = interpolate(predicted_before, jnp.array([0.3, -0.4]), model.side)
     omega, predicted = plan(params, state, target)
@@ -320,7 +342,7 @@ def test_plan_omega_reaches_a_target_inside_the_predicted_grid(model, params, im
 
 
 def test_plan_omega_continues_the_policies_in_the_walks_frame(model, params, imagine):
-    plan = jax.jit(lambda p, s, t, o: ht.plan_omega(model, p, s, t, 2, origin=o))
+    plan = jax.jit(lambda p, s, t, o: hexapod_control.plan_omega(model, p, s, t, 2, origin=o))
     origin = _rest_state(15)
     origin[:2] = [0.5, 0.2]  # absolute
     state = _rest_state(16)
@@ -334,7 +356,7 @@ def test_plan_omega_continues_the_policies_in_the_walks_frame(model, params, ima
     np.testing.assert_allclose(predicted, means[:, -1, :2] / 0.1, rtol=1e-5, atol=1e-5)
     assert omega.shape == (2,) and np.all(np.abs(omega) <= 1)
     # At the origin itself, the walk's frame is the fresh plan's.
-    fresh = jax.jit(lambda p, s, t: ht.plan_omega(model, p, s, t, 2))
+    fresh = jax.jit(lambda p, s, t: hexapod_control.plan_omega(model, p, s, t, 2))
     for a, b in zip(plan(params, origin, target, origin), fresh(params, origin, target),
                     strict=True):  # fmt: skip
         np.testing.assert_allclose(a, b, atol=1e-5)

@@ -6,7 +6,8 @@ import jax.test_util
 import numpy as np
 import pytest
 
-from mjx_affordance import networks
+from mjx_affordance.robots.hexapod import networks as hexapod_networks
+from mjx_affordance.robots.reacher import networks as reacher_networks
 
 # Rank promotion "raise" for the whole module (the fixture is in conftest.py).
 pytestmark = pytest.mark.usefixtures("strict_numerics")
@@ -21,7 +22,7 @@ def _count(params) -> int:
 # Small widths keep compilation short; test_parameter_counts_match_original covers the defaults.
 @pytest.fixture(scope="module")
 def reacher():
-    return networks.make_reacher_networks(
+    return reacher_networks.make_networks(
         encoder_hidden=32, predictor_hidden=32, proposer_hidden=16
     )
 
@@ -34,7 +35,7 @@ def reacher_params(reacher):
 
 @pytest.fixture(scope="module")
 def hexapod():
-    return networks.make_hexapod_networks(predictor_hidden=16, proposer_hidden=16)
+    return hexapod_networks.make_networks(predictor_hidden=16, proposer_hidden=16)
 
 
 @pytest.fixture(scope="module")
@@ -59,7 +60,7 @@ def _assert_vmap_equals_loop(apply, params, batched_args):
 
 
 def test_parameter_counts_match_original():
-    reacher, hexapod = networks.make_reacher_networks(), networks.make_hexapod_networks()
+    reacher, hexapod = reacher_networks.make_networks(), hexapod_networks.make_networks()
     key = jax.random.key(0)
     shapes = lambda net: jax.eval_shape(net.init, key)
     # 576*512+512 + 2*(512*512+512) + (520*512+512) + 3*(512*512+512) + (512*24+24) = 1 887 768.
@@ -82,7 +83,7 @@ def test_init_is_pytorch_default(hexapod_params):
 
 def test_mismatched_reacher_widths_raise():
     with pytest.raises(ValueError, match="predictor_hidden"):
-        networks.make_reacher_networks(encoder_hidden=64, predictor_hidden=32)
+        reacher_networks.make_networks(encoder_hidden=64, predictor_hidden=32)
 
 
 def test_reacher_vmap_equals_loop(reacher, reacher_params):
@@ -94,11 +95,11 @@ def test_reacher_vmap_equals_loop(reacher, reacher_params):
         action = reacher.proposer.apply(proposer_params, features, omega)
         return action, reacher.predictor.apply(predictor_params, features, action)
 
-    depth = np.random.default_rng(3).uniform(size=(BATCH, networks.REACHER_DEPTH_SIZE))
+    depth = np.random.default_rng(3).uniform(size=(BATCH, reacher_networks.DEPTH_SIZE))
     omega = _normal(5, BATCH, 2)
     action, outcome = _assert_vmap_equals_loop(one_example, reacher_params, (depth, omega))
-    assert action.shape == (BATCH, networks.REACHER_ACTION_SIZE)
-    assert outcome.shape == (BATCH, networks.REACHER_OUTCOME_SIZE)
+    assert action.shape == (BATCH, reacher_networks.ACTION_SIZE)
+    assert outcome.shape == (BATCH, reacher_networks.OUTCOME_SIZE)
     assert np.all(np.abs(action) < 1.0)
 
 
@@ -135,26 +136,26 @@ def test_hexapod_vmap_equals_loop(hexapod, hexapod_params):
             predictor_params, state, raw_sigma, action, key=noise_key
         )
 
-    state = _normal(11, BATCH, networks.HEXAPOD_STATE_SIZE)
-    raw_sigma = np.full((BATCH, networks.HEXAPOD_STATE_SIZE), networks.INITIAL_RAW_SIGMA)
+    state = _normal(11, BATCH, hexapod_networks.STATE_SIZE)
+    raw_sigma = np.full((BATCH, hexapod_networks.STATE_SIZE), hexapod_networks.INITIAL_RAW_SIGMA)
     omega = _normal(12, BATCH, 2)
     noise_keys = jax.random.split(jax.random.key(13), BATCH)
     action, (mean, sigma) = _assert_vmap_equals_loop(
         one_example, hexapod_params, (state, raw_sigma, omega, noise_keys)
     )
-    assert action.shape == (BATCH, networks.HEXAPOD_ACTION_SIZE)
-    assert mean.shape == sigma.shape == (BATCH, networks.HEXAPOD_STATE_SIZE)
+    assert action.shape == (BATCH, hexapod_networks.ACTION_SIZE)
+    assert mean.shape == sigma.shape == (BATCH, hexapod_networks.STATE_SIZE)
     assert np.all(np.abs(action) < 0.3)
 
 
 def test_hexapod_predictor_noise_and_residual(hexapod_params):
     params = hexapod_params[0]
     state, action = _normal(14, 24), _normal(15, 36)
-    raw_sigma = np.full((24,), networks.INITIAL_RAW_SIGMA, np.float32)
+    raw_sigma = np.full((24,), hexapod_networks.INITIAL_RAW_SIGMA, np.float32)
     key = jax.random.key(16)
 
     def step(**fields):
-        net = networks.make_hexapod_networks(predictor_hidden=16, **fields)
+        net = hexapod_networks.make_networks(predictor_hidden=16, **fields)
         return jax.jit(net.predictor.apply)
 
     clean = step()(params, state, raw_sigma, action)
@@ -186,7 +187,7 @@ def test_hexapod_rollout_gradient_matches_finite_differences(hexapod, hexapod_pa
                 carry = hexapod.predictor.apply(params, *carry, action)
                 return carry, carry
 
-            raw0 = jnp.full((24,), networks.INITIAL_RAW_SIGMA, jnp.float64)
+            raw0 = jnp.full((24,), hexapod_networks.INITIAL_RAW_SIGMA, jnp.float64)
             _, (means, raws) = jax.lax.scan(step, (state0, raw0), actions)
             return jnp.mean((means - targets) ** 2) + jnp.mean(raws**2)
 

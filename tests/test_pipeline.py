@@ -8,18 +8,22 @@ import jax
 import numpy as np
 import pytest
 
-from mjx_affordance import checkpoint, cli, configs, data, evaluation, metrics, pipeline, training
-from mjx_affordance.envs import reacher
+from mjx_affordance import checkpoint, cli, registry
+from mjx_affordance.algorithm import evaluate as evaluation
+from mjx_affordance.algorithm import runs
+from mjx_affordance.robots.reacher import config as reacher_config
+from mjx_affordance.robots.reacher import metrics as reacher_metrics
+from mjx_affordance.robots.reacher import sim as reacher_sim
 
 
-def tiny_config(**overrides) -> configs.ReacherConfig:
-    return configs.reacher_config("tiny", **overrides)
+def tiny_config(**overrides) -> reacher_config.ReacherConfig:
+    return registry.config("reacher", "tiny", **overrides)
 
 
 @pytest.fixture(scope="module")
 def full_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("full")
-    state = pipeline.train_reacher(tiny_config(), out, show_progress=False)
+    state = runs.train(tiny_config(), out, show_progress=False)
     return out, state
 
 
@@ -35,23 +39,22 @@ def test_tiny_run_increases_spread(full_run):
 
 def test_true_simulator_spread_beats_untrained_proposer(full_run):
     out, state = full_run
-    config, model, restored = pipeline.load_reacher_run(out)
-    sim = data.ReacherSimulator(reacher.make_model(), config.collect_batch)
-    trained, _ = metrics.evaluate_reacher(config, model, restored["params"], sim)
+    config, stages, restored = runs.load_run(out)
+    model = stages.model
+    sim = reacher_sim.Simulator("mjx", config.collect_batch)
+    trained, _ = reacher_metrics.evaluate_reacher(config, model, restored["params"], sim)
     untrained_params = {
         **restored["params"],
-        "proposer": pipeline.initial_state(config, model, training.make_optimizers(config))[
-            "params"
-        ]["proposer"],
+        "proposer": stages.initial_state()["params"]["proposer"],
     }
-    untrained, _ = metrics.evaluate_reacher(config, model, untrained_params, sim)
+    untrained, _ = reacher_metrics.evaluate_reacher(config, model, untrained_params, sim)
     assert trained["free_nn_spacing"] > untrained["free_nn_spacing"]
     assert 0 <= trained["free_coverage"] <= 1 and 0 <= trained["aware_fold_fraction"] <= 1
 
 
 def test_checkpoint_round_trip(full_run):
     out, state = full_run
-    _, _, restored = pipeline.load_reacher_run(out)
+    _, _, restored = runs.load_run(out)
     leaves = jax.tree.leaves(state["params"])
     for a, b in zip(leaves, jax.tree.leaves(restored["params"]), strict=True):
         np.testing.assert_array_equal(a, b)
@@ -60,10 +63,10 @@ def test_checkpoint_round_trip(full_run):
 
 def test_export_keeps_the_parameters_only_and_cannot_be_trained(full_run, tmp_path):
     out, state = full_run
-    info = pipeline.export_run(out, tmp_path / "export")
+    info = runs.export_run(out, tmp_path / "export")
     assert info["step"] == 2 and info["checkpoint_bytes"] < info["checkpoint_bytes_source"]
     assert (tmp_path / "export" / "history.json").read_text() == (out / "history.json").read_text()
-    _, _, exported = pipeline.load_reacher_run(tmp_path / "export")
+    _, _, exported = runs.load_run(tmp_path / "export")
     for a, b in zip(jax.tree.leaves(state["params"]), jax.tree.leaves(exported["params"]),
                     strict=True):  # fmt: skip
         np.testing.assert_array_equal(a, b)
@@ -71,17 +74,17 @@ def test_export_keeps_the_parameters_only_and_cannot_be_trained(full_run, tmp_pa
     fresh = jax.tree.leaves(exported["proposer_opt"])
     assert not any(np.any(np.asarray(x)) for x in fresh if np.asarray(x).dtype.kind == "f")
     with pytest.raises(ValueError, match="exported run"):
-        pipeline.train_reacher(tiny_config(), tmp_path / "export", resume=True)
+        runs.train(tiny_config(), tmp_path / "export", resume=True)
     with pytest.raises(FileExistsError, match="not empty"):
-        pipeline.export_run(out, tmp_path / "export")
+        runs.export_run(out, tmp_path / "export")
 
 
 def test_resume_after_interruption_matches_uninterrupted(full_run, tmp_path):
     reference_out, reference = full_run
     out = tmp_path / "resumed"
-    pipeline.train_reacher(tiny_config(), out, show_progress=False, max_stages=2)
+    runs.train(tiny_config(), out, show_progress=False, max_stages=2)
     assert len(json.loads((out / "history.json").read_text())) == 2
-    resumed = pipeline.train_reacher(tiny_config(), out, resume=True, show_progress=False)
+    resumed = runs.train(tiny_config(), out, resume=True, show_progress=False)
     for a, b in zip(jax.tree.leaves(reference["params"]), jax.tree.leaves(resumed["params"]),
                     strict=True):  # fmt: skip
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
@@ -107,14 +110,14 @@ def test_existing_run_dir_is_protected(full_run):
     out, _ = full_run
     before = (out / "history.json").read_text()
     with pytest.raises(FileExistsError, match="--resume"):
-        pipeline.train_reacher(tiny_config(), out, show_progress=False)
+        runs.train(tiny_config(), out, show_progress=False)
     with pytest.raises(ValueError, match="different configuration"):
-        pipeline.train_reacher(tiny_config(seed=5), out, resume=True, show_progress=False)
+        runs.train(tiny_config(seed=5), out, resume=True, show_progress=False)
     assert (out / "history.json").read_text() == before
 
 
 def test_resume_accepts_a_config_saved_before_a_field_was_added(tmp_path):
-    config = configs.hexapod_config("tiny")
+    config = registry.config("hexapod", "tiny")
     defaults = {f.name: f.default for f in dataclasses.fields(config)}
     saved = json.loads(config.to_json())
     del saved["omega_switch_prob"]  # a run started before the field existed
@@ -167,6 +170,6 @@ def test_bad_config_values_fail_with_the_field_name(field, value, message):
 
 def test_unknown_preset_and_field():
     with pytest.raises(ValueError, match="unknown preset 'fast'"):
-        configs.reacher_config("fast")
+        registry.config("reacher", "fast")
     with pytest.raises(ValueError, match="unknown ReacherConfig fields"):
-        configs.reacher_config("quick", grid=3)
+        registry.config("reacher", "quick", grid=3)

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
-from mjx_affordance.envs import reacher
-from mjx_affordance.envs import reacher_constants as C
+from mjx_affordance import physics
+from mjx_affordance.robots.reacher import constants as C
+from mjx_affordance.robots.reacher import env as reacher
 
 BATCH = 4  # worlds per compiled call; every batched test uses this size (one compile each)
 
@@ -142,9 +143,7 @@ def test_timestep_against_four_times_finer():
 
 
 def _asset_path():
-    import importlib.resources
-
-    return importlib.resources.files("mjx_affordance") / "envs" / "assets" / C.XML_NAME
+    return physics.asset_path(C.XML_NAME)
 
 
 def test_vmap_equals_loop_and_env_shapes(reacher_model):
@@ -180,7 +179,6 @@ def test_bad_inputs_raise_clear_errors(reacher_model):
         reacher.simulate_action(reacher_model, data, jnp.zeros(7))
     with pytest.raises(ValueError, match="max_obstacles=6"):
         reacher.sample_scene(jax.random.key(0), max_obstacles=6)
-    from mjx_affordance.envs import assets
 
     with pytest.raises(FileNotFoundError, match="no packaged MJCF"):
-        assets.load_mj_model("nope.xml")
+        physics.load_mj_model("nope.xml")

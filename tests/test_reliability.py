@@ -23,11 +23,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from mujoco import mjx
 
-from mjx_affordance import checkpoint, configs, pipeline
-from mjx_affordance.envs import assets, hexapod, reacher
+from mjx_affordance import checkpoint, configs, physics, registry
+from mjx_affordance.algorithm import loop, runs
+from mjx_affordance.robots.hexapod import env as hexapod
+from mjx_affordance.robots.hexapod import stages as hexapod_stages
+from mjx_affordance.robots.reacher import env as reacher
+from mjx_affordance.robots.reacher import stages as reacher_stages
 
 CACHE = str(pathlib.Path.home() / ".cache/mjx_affordance/jax-tests")
-TINY = configs.reacher_config("tiny")
+TINY = registry.config("reacher", "tiny")
 TIMING_KEYS = {"compile_s", "collect_s", "predictor_s", "proposer_s"}
 
 
@@ -55,28 +59,31 @@ def _files(out) -> dict[str, str]:
 
 @pytest.fixture(scope="module")
 def compiled_experiment():
-    """A tiny ReacherExperiment compiled once; :func:`_reuse` copies it without recompiling."""
-    experiment = pipeline.ReacherExperiment(TINY)
-    experiment.compile(experiment.initial_state())
-    return experiment
+    """Tiny reacher stages compiled once; :func:`_reuse` copies them without recompiling."""
+    stages = reacher_stages.ReacherStages(TINY)
+    seconds = stages.compile(stages.initial_state())
+    stages.compile_seconds = seconds
+    return stages
 
 
-def _reuse(experiment, seed: int = 0, **compiled):
-    """A copy of a compiled experiment with another seed (the compiled programs do not depend on
-    it) and some compiled functions replaced."""
-    base = experiment.compiled
-    new = copy.copy(experiment)
-    new.config = dataclasses.replace(experiment.config, seed=seed)
-    new.compiled = dataclasses.replace(base, **compiled)
-    new.compile = lambda state: dict(base.seconds)
+def _reuse(stages, seed: int = 0, sim=None, **compiled):
+    """A copy of compiled stages with another seed (the compiled programs do not depend on it),
+    some compiled functions (or the simulator) replaced."""
+    new = copy.copy(stages)
+    new.config = dataclasses.replace(stages.config, seed=seed)
+    new.compiled = {**stages.compiled, **compiled}
+    new.sim = stages.sim if sim is None else sim
+    # The reacher's stages train the proposer on their dataset in the learned mode: the copy's
+    # compile only sets what compile would, from the compiled stages.
+    new.compile = lambda state: dict(stages.compile_seconds)
     return new
 
 
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
-    """An uninterrupted tiny run, seed 0 (a fresh experiment, as pipeline.train_reacher)."""
+    """An uninterrupted tiny run, seed 0 (fresh stages, as runs.train makes them)."""
     out = tmp_path_factory.mktemp("reference")
-    return out, pipeline.train_reacher(TINY, out, show_progress=False)
+    return out, runs.train(TINY, out, show_progress=False)
 
 
 @pytest.fixture(scope="module")
@@ -84,7 +91,7 @@ def first_stage(tmp_path_factory, compiled_experiment):
     """Stage 0 only of a tiny run with seed 1 (the good checkpoint of the NaN tests)."""
     out = tmp_path_factory.mktemp("first_stage")
     experiment = _reuse(compiled_experiment, seed=1)
-    return out, pipeline.run(experiment, out, show_progress=False, max_stages=1)
+    return out, loop.run(experiment, out, show_progress=False, max_stages=1)
 
 
 def _copy(run_dir, tmp_path) -> pathlib.Path:
@@ -111,8 +118,8 @@ _TRAIN_SCRIPT = textwrap.dedent(
             return await finalize(self, *args, **kwargs)
         atomicity.AtomicRenameTemporaryPath.finalize = killing_finalize
     if os.environ.get("KILL_IN_EVALUATION"):  # after the metrics, among the figures
-        from mjx_affordance import viz
-        viz.plot_aware_vs_blind = lambda *args, **kwargs: os.kill(os.getpid(), signal.SIGKILL)
+        from mjx_affordance.robots.reacher import figures
+        figures.plot_aware_vs_blind = lambda *args, **kwargs: os.kill(os.getpid(), signal.SIGKILL)
     out = sys.argv[2]
     resume = ["--resume"] if rundir.kind(out) else []
     cli.main(["train", "reacher", "--preset", "tiny", "--out", out, *resume])
@@ -171,7 +178,7 @@ def test_sigkill_inside_every_save_and_the_evaluation_then_resume(evaluated_refe
         # The history a resume starts from is the latest checkpoint's, stage for stage the
         # uninterrupted run's.
         if steps:
-            loaded = pipeline.load_checkpoint(out)
+            loaded = runs.load_checkpoint(out)
             assert len(loaded.history) == steps[-1] + 1
             assert _metrics(loaded.history) == reference[: steps[-1] + 1]
     from mjx_affordance import cli
@@ -194,7 +201,7 @@ def test_resume_without_a_complete_checkpoint_says_so_and_starts_over(
     out = _copy(evaluated_reference, tmp_path)
     shutil.rmtree(out / "checkpoints")
     with caplog.at_level("WARNING", logger="mjx_affordance"):
-        pipeline.run(_reuse(compiled_experiment), out, resume=True, show_progress=False)
+        loop.run(_reuse(compiled_experiment), out, resume=True, show_progress=False)
     assert "has no complete checkpoint yet: training starts at stage 0" in caplog.text
     assert _metrics(_history(out)) == _metrics(_history(evaluated_reference))
 
@@ -208,14 +215,14 @@ def test_a_corrupted_latest_checkpoint_falls_back_to_the_previous_one(
         if path.is_file() and path.parent.name == "d":  # truncated array data
             path.write_bytes(path.read_bytes()[: path.stat().st_size // 3])
     with caplog.at_level("WARNING", logger="mjx_affordance"):
-        loaded = pipeline.load_checkpoint(out)
+        loaded = runs.load_checkpoint(out)
     assert loaded.step == 1 and len(loaded.history) == 2
     (line,) = [r.getMessage() for r in caplog.records]
     assert f"cannot restore checkpoint {out}/checkpoints/2: " in line
     assert line.endswith("; using checkpoint 1 instead") and len(line) < 600
     caplog.clear()
     with caplog.at_level("WARNING", logger="mjx_affordance"):  # resume: stage 2 trained again
-        pipeline.run(_reuse(compiled_experiment), out, resume=True, show_progress=False)
+        loop.run(_reuse(compiled_experiment), out, resume=True, show_progress=False)
     assert "using checkpoint 1 instead" in caplog.text
     assert _complete_steps(out) == [1, 2] and (out / "checkpoints" / "unreadable-2").is_dir()
     assert _metrics(_history(out)) == _metrics(_history(evaluated_reference))
@@ -224,7 +231,8 @@ def test_a_corrupted_latest_checkpoint_falls_back_to_the_previous_one(
 def test_a_checkpoint_without_its_history_fails_before_the_evaluation(
     evaluated_reference, tmp_path, monkeypatch
 ):
-    from mjx_affordance import evaluation, metrics
+    from mjx_affordance.algorithm import evaluate as evaluation
+    from mjx_affordance.robots.reacher import metrics
 
     out = _copy(evaluated_reference, tmp_path)
     for step in _complete_steps(out):  # as saved before the history moved into the checkpoint
@@ -253,7 +261,7 @@ _INT_MINIMUMS = {
         "predictor_epochs": 0, "proposer_steps": 0, "min_cycles": 0, "test_size": 1,
     },
 }  # fmt: skip
-_MAKERS = {"reacher": configs.reacher_config, "hexapod": configs.hexapod_config}
+_MAKERS = {"reacher": registry.get("reacher").config, "hexapod": registry.get("hexapod").config}
 _LEARNING_RATES = ("predictor_lr", "predictor_lr_late", "proposer_lr")
 _PRESETS = st.sampled_from(["tiny", "quick", "paper"])
 
@@ -308,7 +316,7 @@ def test_learning_rates_that_are_not_numbers_are_rejected(robot, name, value):
 @settings(max_examples=50, deadline=None)
 @given(st.sampled_from(sorted(_INT_MINIMUMS)), st.text(max_size=8))
 def test_unknown_presets_are_rejected(robot, preset):
-    if preset in configs.PRESETS[robot]:
+    if preset in registry.get(robot).presets:
         return
     with pytest.raises(ValueError, match="unknown preset"):
         _MAKERS[robot](preset)
@@ -318,7 +326,7 @@ def test_unknown_presets_are_rejected(robot, preset):
 @given(st.one_of(st.just("snake"), st.text(max_size=8), st.none(), st.integers(),
                  st.lists(st.integers(), max_size=2)))  # fmt: skip
 def test_unknown_robots_in_json_are_rejected(robot):
-    if isinstance(robot, str) and robot in configs.CONFIGS:
+    if isinstance(robot, str) and robot in registry.names():
         return
     fields = json.loads(TINY.to_json())
     with pytest.raises(ValueError, match="robot"):
@@ -340,11 +348,11 @@ def test_bad_config_fails_before_anything_is_built(tmp_path, monkeypatch):
     def no_compile(*args, **kwargs):
         raise AssertionError("compiled a bad config")
 
-    monkeypatch.setattr(pipeline, "_compile", no_compile)
-    monkeypatch.setattr(pipeline.training, "make_reacher_model", no_compile)
+    monkeypatch.setattr(reacher_stages.ReacherStages, "compile", no_compile)
+    monkeypatch.setattr(reacher_stages.learner, "make_model", no_compile)
     bad = dataclasses.replace(TINY, proposer_lr=-1e-3)  # bypasses reacher_config's validation
     with pytest.raises(ValueError, match="proposer_lr must be > 0"):
-        pipeline.train(bad, tmp_path / "bad", show_progress=False)
+        runs.train(bad, tmp_path / "bad", show_progress=False)
     assert not (tmp_path / "bad").exists()
 
 
@@ -352,17 +360,16 @@ def test_bad_config_fails_before_anything_is_built(tmp_path, monkeypatch):
 
 
 def test_checkpoint_of_another_network_size_or_robot_is_refused(first_stage, tmp_path):
-    from mjx_affordance import hexapod_pipeline
 
     out = _copy(first_stage[0], tmp_path)
     before = _files(out)
     mngr = checkpoint.manager(out, 2)
     others = [  # shapes and dtypes only (restore reads no values of ``like``)
         jax.eval_shape(
-            pipeline.ReacherExperiment(dataclasses.replace(TINY, encoder_hidden=16)).initial_state
+            reacher_stages.ReacherStages(dataclasses.replace(TINY, encoder_hidden=16)).initial_state
         ),
         jax.eval_shape(
-            hexapod_pipeline.HexapodExperiment(configs.hexapod_config("tiny")).initial_state
+            hexapod_stages.HexapodStages(registry.config("hexapod", "tiny")).initial_state
         ),
     ]
     for like in others:
@@ -373,7 +380,7 @@ def test_checkpoint_of_another_network_size_or_robot_is_refused(first_stage, tmp
     config = json.loads((out / "config.json").read_text())
     (out / "config.json").write_text(json.dumps({**config, "proposer_hidden": 24}))
     with pytest.raises(ValueError, match=r"cannot restore checkpoint .*checkpoints/0"):
-        pipeline.load_run(out)
+        runs.load_run(out)
     (out / "config.json").write_text(json.dumps(config, indent=2, sort_keys=True))
     assert _files(out) == before
 
@@ -387,10 +394,10 @@ def test_corrupted_checkpoint_is_refused_and_nothing_is_overwritten(first_stage,
         path.write_bytes(np.random.default_rng(0).bytes(path.stat().st_size))
     before = _files(out)
     with pytest.raises(ValueError, match=r"cannot restore checkpoint .*checkpoints/0"):
-        pipeline.load_run(out)
+        runs.load_run(out)
     config = dataclasses.replace(TINY, seed=1)
     with pytest.raises(ValueError, match=r"cannot restore checkpoint .*checkpoints/0"):
-        pipeline.train(config, out, resume=True, show_progress=False)
+        runs.train(config, out, resume=True, show_progress=False)
     assert _files(out) == before
 
 
@@ -398,16 +405,16 @@ def test_checkpoint_with_missing_metadata_is_refused(first_stage, tmp_path):
     out = _copy(first_stage[0], tmp_path)
     (out / "checkpoints" / "0" / "default" / "_METADATA").write_text("{not json")
     with pytest.raises(ValueError, match=r"cannot restore checkpoint .*checkpoints/0"):
-        pipeline.load_run(out)
+        runs.load_run(out)
 
 
 # --- 4. NaN / Inf stop the run, naming the stage and step; the last good checkpoint stays -----
 
 
-def _nan_in_physics(compiled):
-    sim = copy.copy(compiled.sim)
+def _nan_in_physics(stages):
+    sim = copy.copy(stages.sim)
     sim.outcomes = lambda scenes, actions: (
-        compiled.sim.outcomes(scenes, actions).at[3, 5].set(jnp.nan)
+        stages.sim.outcomes(scenes, actions).at[3, 5].set(jnp.nan)
     )
     return {"sim": sim}
 
@@ -424,23 +431,23 @@ def _on_call(fn, number: int, change):
     return wrapped
 
 
-def _nan_in_predictor_loss(compiled):
+def _nan_in_predictor_loss(stages):
     change = lambda params, opt_state, loss: (params, opt_state, jnp.inf)  # noqa: E731
-    return {"predictor_epoch": _on_call(compiled.predictor_epoch, 2, change)}
+    return {"predictor_epoch": _on_call(stages.compiled["predictor_epoch"], 2, change)}
 
 
-def _nan_in_proposer_gradient(compiled):
+def _nan_in_proposer_gradient(stages):
     def change(params, opt_state, metrics):
         return params, opt_state, {**metrics, "grad_norm": metrics["grad_norm"].at[37].set(jnp.nan)}
 
-    return {"proposer_steps": _on_call(compiled.proposer_steps, 2, change)}
+    return {"proposer_steps": _on_call(stages.compiled["proposer_steps"], 2, change)}
 
 
-def _nan_in_parameters(compiled):  # after the last proposer chunk: only the state check sees it
+def _nan_in_parameters(stages):  # after the last proposer chunk: only the state check sees it
     def change(params, opt_state, metrics):
         return jax.tree.map(lambda x: x.at[(0,) * x.ndim].set(jnp.nan), params), opt_state, metrics
 
-    return {"proposer_steps": _on_call(compiled.proposer_steps, 2, change)}
+    return {"proposer_steps": _on_call(stages.compiled["proposer_steps"], 2, change)}
 
 
 @pytest.mark.parametrize(
@@ -458,27 +465,27 @@ def test_non_finite_values_stop_the_run_and_keep_the_last_checkpoint(
 ):
     good_out, good_state = first_stage
     out = _copy(good_out, tmp_path)
-    experiment = _reuse(compiled_experiment, seed=1, **inject(compiled_experiment.compiled))
+    experiment = _reuse(compiled_experiment, seed=1, **inject(compiled_experiment))
     with pytest.raises(FloatingPointError, match=message):
-        pipeline.run(experiment, out, resume=True, show_progress=False)
+        loop.run(experiment, out, resume=True, show_progress=False)
     assert [h["stage"] for h in _history(out)] == [0]
     assert _complete_steps(out) == [0]
-    _, _, state = pipeline.load_run(out)
+    _, _, state = runs.load_run(out)
     for a, b in zip(_leaves(good_state), _leaves(state), strict=True):
         np.testing.assert_array_equal(a, b)
     assert int(state["dataset"].size) == TINY.random_samples
 
 
 def test_raise_if_not_finite_names_entry_stage_and_step():
-    pipeline.raise_if_not_finite({"a": [1.0, 2.0], "b": {"c": 3}, "s": "x", "n": None}, 0, "x")
+    loop.raise_if_not_finite({"a": [1.0, 2.0], "b": {"c": 3}, "s": "x", "n": None}, 0, "x")
     with pytest.raises(FloatingPointError, match=r"non-finite loss\[2\] in training at stage 4"):
-        pipeline.raise_if_not_finite({"nested": {"loss": [1.0, 2.0, math.inf]}}, 4, "training")
+        loop.raise_if_not_finite({"nested": {"loss": [1.0, 2.0, math.inf]}}, 4, "training")
     with pytest.raises(FloatingPointError, match=r"\['proposer_opt'\]\[0\].* after stage 2"):
-        pipeline.raise_if_state_not_finite(
+        loop.raise_if_state_not_finite(
             {"dataset": {"x": jnp.full(2, jnp.nan)}, "proposer_opt": (jnp.array([0.0, jnp.inf]),),
              "flag": jnp.zeros((), bool)}, 2,
         )  # fmt: skip
-    pipeline.raise_if_state_not_finite({"dataset": jnp.full(2, jnp.nan), "p": jnp.ones(3)}, 0)
+    loop.raise_if_state_not_finite({"dataset": jnp.full(2, jnp.nan), "p": jnp.ones(3)}, 0)
 
 
 # --- 5. Bad MJCF, obstacle counts, action shapes ---------------------------------------------
@@ -488,10 +495,10 @@ def test_malformed_or_missing_mjcf_names_the_file(tmp_path):
     bad = tmp_path / "bad.xml"
     bad.write_text("<mujoco><worldbody><body name='a'><geom type='sphere'/></worldbody>")
     with pytest.raises(ValueError, match=f"cannot compile MJCF {bad}"):
-        assets.load_mj_model_from_path(str(bad))
+        physics.load_mj_model_from_path(str(bad))
     missing = tmp_path / "missing.xml"
     with pytest.raises(ValueError, match=f"cannot compile MJCF {missing}"):
-        assets.load_mj_model_from_path(str(missing))
+        physics.load_mj_model_from_path(str(missing))
 
 
 def test_obstacle_counts_outside_the_slots_are_refused():
@@ -529,7 +536,7 @@ def test_actions_of_the_wrong_shape_are_refused(reacher_model):
 
 def test_same_seed_twice_is_identical_and_other_seeds_differ(reference, first_stage, tmp_path):
     ref_out, ref_state = reference
-    again = pipeline.train_reacher(TINY, tmp_path / "again", show_progress=False)
+    again = runs.train(TINY, tmp_path / "again", show_progress=False)
     for a, b in zip(_leaves(ref_state), _leaves(again), strict=True):
         np.testing.assert_array_equal(a, b)
     assert _metrics(_history(ref_out)) == _metrics(_history(tmp_path / "again"))

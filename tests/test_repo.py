@@ -27,7 +27,7 @@ def test_ci_runs_the_readme_test_command():
 
 def test_the_code_passes_the_linter():
     """``ruff check`` and ``ruff format --check`` (pyproject.toml's settings) are clean."""
-    paths = [str(ROOT / name) for name in ("src", "tests", "benchmarks")]
+    paths = [str(ROOT / name) for name in ("src", "tests", "benchmarks", "studies", "reference")]
     for command in (["check", "--no-cache"], ["format", "--check", "--no-cache"]):
         done = subprocess.run(
             [sys.executable, "-m", "ruff", *command, *paths], capture_output=True, text=True
@@ -36,8 +36,8 @@ def test_the_code_passes_the_linter():
 
 
 def _gpu_results(tmp_path, env: dict, *stages: str) -> subprocess.CompletedProcess:
-    """``benchmarks/gpu_results.sh tmp_path/out STAGES...`` run in ``tmp_path`` with ``env``."""
-    script = str(ROOT / "benchmarks" / "gpu_results.sh")
+    """``records/gpu_results.sh tmp_path/out STAGES...`` run in ``tmp_path`` with ``env``."""
+    script = str(ROOT / "records" / "gpu_results.sh")
     return subprocess.run(
         ["bash", script, str(tmp_path / "out"), *stages],
         capture_output=True, text=True, cwd=tmp_path, env=env,
@@ -45,7 +45,7 @@ def _gpu_results(tmp_path, env: dict, *stages: str) -> subprocess.CompletedProce
 
 
 def test_gpu_results_script_skips_what_its_time_limit_leaves_no_room_for(tmp_path):
-    """``benchmarks/gpu_results.sh`` starts no stage it has no time for; unknown stages fail."""
+    """``records/gpu_results.sh`` starts no stage it has no time for; unknown stages fail."""
     env = {"PATH": "/usr/bin:/bin", "PYTHON": sys.executable, "LIMIT_S": "1"}
     done = _gpu_results(tmp_path, env, "hexapod", "rl-reacher")
     assert done.returncode == 0, done.stdout + done.stderr

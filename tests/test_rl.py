@@ -14,10 +14,16 @@ import numpy as np
 import pytest
 from brax.training import acting
 
-from mjx_affordance import cli, control, networks, platform, rl, rl_envs, rl_physics, rl_results
-from mjx_affordance.envs import hexapod_constants as HC
-from mjx_affordance.envs import reacher
-from mjx_affordance.envs import reacher_constants as RC
+from mjx_affordance import cli, platform, rl
+from mjx_affordance.rl import envs as rl_envs
+from mjx_affordance.rl import results as rl_results
+from mjx_affordance.robots.hexapod import constants as HC
+from mjx_affordance.robots.hexapod import control as hexapod_control
+from mjx_affordance.robots.hexapod import networks as hexapod_networks
+from mjx_affordance.robots.hexapod import rl_env as hexapod_rl
+from mjx_affordance.robots.reacher import constants as RC
+from mjx_affordance.robots.reacher import env as reacher
+from mjx_affordance.robots.reacher import sim as reacher_sim
 
 
 def test_mjx_reach_is_traced_once_for_every_program(monkeypatch):
@@ -25,7 +31,7 @@ def test_mjx_reach_is_traced_once_for_every_program(monkeypatch):
     traced = []
     simulate = reacher.simulate_action
     monkeypatch.setattr(reacher, "simulate_action", lambda *a: traced.append(1) or simulate(*a))
-    physics = rl_physics.ReacherPhysics("mjx")
+    physics = reacher_sim.Simulator("mjx")
     scenes = jax.vmap(reacher.sample_scene)(jax.random.split(jax.random.key(0), 3))
     angles = jnp.zeros((3, RC.NUM_JOINTS))
     for n in (2, 3):  # as the training and the evaluation programs' batches
@@ -128,7 +134,7 @@ def test_hexapod_env_with_velocity_states(hexapod_setup):
     config, _, task, _ = hexapod_setup
     proposer = rl.untrained_proposer("hexapod", "tiny", sensor_velocity=True)
     for space in rl_envs.ACTION_SPACES:
-        env = rl_envs.HexapodGoalEnv(space, task.physics, proposer=proposer)
+        env = hexapod_rl.HexapodGoalEnv(space, task.physics, proposer=proposer)
         assert env.observation_size == 6 + 30 + 1
         state = jax.jit(env.step)(jax.jit(env.reset)(jax.random.PRNGKey(0)),
                                   jnp.full((env.action_size,), 0.5))  # fmt: skip
@@ -137,24 +143,24 @@ def test_hexapod_env_with_velocity_states(hexapod_setup):
 
 
 def test_hexapod_predicted_grid_carries_the_raw_sigma(hexapod_setup):
-    # The observed grid imagines from the raw sigma the run's walk_sigma says (control.py): with
+    # The observed grid imagines from the raw sigma the run's walk_sigma says (hexapod_control.py): with
     # "carry", one predictor step per time point from the true state and the executed action.
     _, proposer, task, _ = hexapod_setup
     assert proposer.sigma == "carry"  # the tiny preset's walk_sigma
     action = jnp.full((2,), 0.5)
     states = {}
     for sigma in ("carry", "reset"):
-        env = rl_envs.HexapodGoalEnv(
+        env = hexapod_rl.HexapodGoalEnv(
             "affordance", task.physics, proposer=proposer._replace(sigma=sigma), observe_grid=True
         )
         first = jax.jit(env.reset)(jax.random.PRNGKey(0))
         states[sigma] = jax.jit(env.step)(first, action)
         assert states[sigma].obs.shape == (env.observation_size,)
     carried, reset = (states[s].pipeline_state.raw_sigma for s in ("carry", "reset"))
-    np.testing.assert_array_equal(reset, np.full(24, networks.INITIAL_RAW_SIGMA))
+    np.testing.assert_array_equal(reset, np.full(24, hexapod_networks.INITIAL_RAW_SIGMA))
     sensors = env._sensors(first.pipeline_state.physics)
     coefficients = env._coefficients(env._relative(first.pipeline_state), action)
-    expected = control.make_sigma_step(proposer.model)(
+    expected = hexapod_control.make_sigma_step(proposer.model)(
         proposer.params, sensors, env._origin, reset, coefficients
     )
     np.testing.assert_allclose(carried, expected, rtol=1e-5, atol=1e-6)
@@ -163,7 +169,7 @@ def test_hexapod_predicted_grid_carries_the_raw_sigma(hexapod_setup):
     grids = {s: np.asarray(states[s].obs[-grid_size:]) for s in states}
     assert not np.allclose(grids["carry"], grids["reset"])  # the grid reads the raw sigma
     # Observed or not (the interface's controller reads the grid too), the raw sigma is carried.
-    unobserved = rl_envs.HexapodGoalEnv("affordance", task.physics, proposer=proposer)
+    unobserved = hexapod_rl.HexapodGoalEnv("affordance", task.physics, proposer=proposer)
     after = jax.jit(unobserved.step)(jax.jit(unobserved.reset)(jax.random.PRNGKey(0)), action)
     np.testing.assert_array_equal(after.pipeline_state.raw_sigma, carried)
     # An episode starts from the rest state's raw sigma.
@@ -240,9 +246,9 @@ def test_interface_controller_reaches_the_grid_nodes(hexapod_setup):
     # The interface's own controller inverts the grid for the goal: a goal ON the true grid (a
     # node's outcome) is reached by that node's policy, to the physics' repeatability.
     config, proposer, task, _ = hexapod_setup
-    outcomes = rl_envs.hexapod_grid_outcomes(task.physics, proposer, config.episode_length)
+    outcomes = hexapod_rl.grid_outcomes(task.physics, proposer, config.episode_length)
     node = int(np.argmax(np.linalg.norm(np.asarray(outcomes), axis=-1)))  # the farthest
-    env = rl_envs.HexapodGoalEnv(
+    env = hexapod_rl.HexapodGoalEnv(
         "affordance", task.physics, proposer=proposer, goal_source="grid",
         grid_outcomes=outcomes, episode_length=config.episode_length, observe_grid=True,
     )  # fmt: skip
@@ -254,7 +260,7 @@ def test_interface_controller_reaches_the_grid_nodes(hexapod_setup):
     predicted = rl_envs.interface_episodes(env, keys)
     assert predicted["final_distance"].shape == (2,) and np.all(predicted["final_distance"] > 0)
     with pytest.raises(ValueError, match="acts in omega; got a raw env"):
-        rl_envs.interface_episodes(rl_envs.HexapodGoalEnv("raw", task.physics), keys)
+        rl_envs.interface_episodes(hexapod_rl.HexapodGoalEnv("raw", task.physics), keys)
 
 
 def test_shared_names_every_machine_of_the_runs():

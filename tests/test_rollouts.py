@@ -1,4 +1,4 @@
-"""Tests of rollouts.py: gradients through MJX against finite differences, the three modes'
+"""Tests of the robots' dynamics.py (their grid rollouts): gradients through MJX against finite differences, the three modes'
 forward values and gradients, one trace per mode, and the segment / truncate options.
 
 Everything runs in float64 (the gradient options' ``float64``) on smooth contact-free copies of
@@ -23,11 +23,18 @@ import pytest
 from flax import struct
 from mujoco import mjx
 
-from mjx_affordance import ablation, configs, hexapod_training, losses, rollouts, training
-from mjx_affordance.envs import hexapod, reacher
+from mjx_affordance import gradients, losses, platform, registry
+from mjx_affordance.robots.hexapod import dynamics as hexapod_dynamics
+from mjx_affordance.robots.hexapod import env as hexapod
+from mjx_affordance.robots.hexapod import learner as hexapod_learner
+from mjx_affordance.robots.reacher import dynamics as reacher_dynamics
+from mjx_affordance.robots.reacher import env as reacher
+from mjx_affordance.robots.reacher import learner as reacher_learner
+from mjx_affordance.robots.reacher import sim as reacher_sim
+from mjx_affordance.robots.reacher import stages as reacher_stages
 
 N_SUBSTEPS = 10
-OPTIONS = rollouts.GradientOptions(float64=True)
+OPTIONS = gradients.GradientOptions(float64=True)
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -58,7 +65,7 @@ class _Counted:
 
 
 def _jit(fn):
-    return jax.jit(fn, compiler_options=ablation.FAST_COMPILE_OPTIONS)
+    return jax.jit(fn, compiler_options=platform.FAST_COMPILE_OPTIONS)
 
 
 def _directional(loss_at, grad, params, rng, eps=1e-6):
@@ -85,7 +92,7 @@ def _check_true_gradient(fixture, rng, directions: int = 2):
 
 # ---- reacher ------------------------------------------------------------------------------------
 
-REACHER = configs.reacher_config(
+REACHER = registry.config("reacher",
     "tiny", grid_side=2, proposer_batch=2, encoder_hidden=8, proposer_hidden=8,
     spread_objective="softmin", softmin_temperature=1.0,
 )  # fmt: skip
@@ -99,7 +106,7 @@ def _contact_free(mj_model: mujoco.MjModel) -> mujoco.MjModel:
 
 @pytest.fixture(scope="module")
 def arm():
-    model = training.make_reacher_model(REACHER)
+    model = reacher_learner.make_model(REACHER)
     rng = np.random.default_rng(0)
     predictor = {
         "encoder": _params(model.nets.encoder, rng),
@@ -107,15 +114,17 @@ def arm():
     }
     proposer = _params(model.nets.proposer, rng, scale=3.0)  # grid actions well apart
     mj_model = _contact_free(reacher.load_mj_model())
-    physics = rollouts.make_reacher_physics(OPTIONS, mj_model, N_SUBSTEPS)
+    physics = reacher_sim.differentiable(OPTIONS, mj_model, N_SUBSTEPS)
     scenes = jax.tree.map(lambda x: jnp.stack([x, x]), reacher.empty_scene())
     images = jnp.asarray(rng.uniform(0, 0.2, (2, 24, 24)))  # the learned rollout reads them
-    batch = ablation.SceneSet(images, scenes, jnp.asarray(2, jnp.int32))
-    counted = {m: _Counted(rollouts.reacher_rollout(m, physics, OPTIONS)) for m in rollouts.MODES}
+    batch = reacher_stages.SceneSet(images, scenes, jnp.asarray(2, jnp.int32))
+    counted = {
+        m: _Counted(reacher_dynamics.make_rollout(m, physics, OPTIONS)) for m in gradients.MODES
+    }
     sgd = optax.sgd(1.0)
     steps = {
-        m: _jit(training.make_proposer_steps(model, sgd, REACHER, 1, counted[m]))
-        for m in rollouts.MODES
+        m: _jit(reacher_learner.make_proposer_steps(model, sgd, REACHER, 1, counted[m]))
+        for m in gradients.MODES
     }
     key = jax.random.key(1)
 
@@ -150,7 +159,7 @@ def _c_reach(mj_model: mujoco.MjModel, actions: np.ndarray) -> np.ndarray:
 
 def _reacher_loss(model, outputs):
     loss, _ = losses.spread_loss(
-        outputs[:, training.TIP], outputs, model.side, objective="softmin",
+        outputs[:, reacher_learner.TIP], outputs, model.side, objective="softmin",
         smoothness_weight=REACHER.smoothness_weight, temperature=REACHER.softmin_temperature,
     )  # fmt: skip
     return loss
@@ -160,10 +169,10 @@ def _reacher_loss(model, outputs):
 def test_reacher_modes_forward_values_and_hybrid_gradient(arm):
     model, batch = arm["model"], arm["batch"]
     params = {"predictor": arm["predictor"], "proposer": arm["proposer"]}
-    results = {m: arm["step"](m, arm["proposer"]) for m in rollouts.MODES}
+    results = {m: arm["step"](m, arm["proposer"]) for m in gradients.MODES}
     # The true outcomes, by C MuJoCo, of the scenes the step drew (split(key, 1)[0]).
     rows = np.asarray(jax.random.randint(jax.random.split(arm["key"], 1)[0], (2,), 0, 2))
-    actions = jax.vmap(lambda i: training.propose_grid(model, params, i))(batch.images[rows])
+    actions = jax.vmap(lambda i: reacher_learner.propose_grid(model, params, i))(batch.images[rows])
     true = _c_reach(arm["mj_model"], np.asarray(actions).reshape(-1, 8)).reshape(2, -1, 24)
     expected = np.mean([_reacher_loss(model, jnp.asarray(t)) for t in true])
     # True and hybrid values are the simulator's (no constraint is active: the accurate solver
@@ -173,12 +182,14 @@ def test_reacher_modes_forward_values_and_hybrid_gradient(arm):
     assert abs(float(results["learned"][0] - results["true"][0])) > 1e-3 * abs(expected)
     # The hybrid gradient is the learned loss's with every prediction shifted onto the true
     # outcome at these params (a constant offset): the predictor's Jacobians at the true outcomes.
-    predicted = jax.vmap(lambda i: training.predicted_grid(model, params, i))(batch.images[rows])
+    predicted = jax.vmap(lambda i: reacher_learner.predicted_grid(model, params, i))(
+        batch.images[rows]
+    )
     offsets = jnp.asarray(true) - predicted
 
     def shifted_loss(proposer):
         p = {"predictor": arm["predictor"], "proposer": proposer}
-        shifted = lambda image, offset: training.predicted_grid(model, p, image) + offset
+        shifted = lambda image, offset: reacher_learner.predicted_grid(model, p, image) + offset
         return jnp.mean(jax.vmap(lambda i, o: _reacher_loss(model, shifted(i, o)))(
             batch.images[rows], offsets))  # fmt: skip
 
@@ -190,7 +201,7 @@ def test_reacher_modes_forward_values_and_hybrid_gradient(arm):
 
 # ---- hexapod ------------------------------------------------------------------------------------
 
-HEXAPOD = configs.hexapod_config(
+HEXAPOD = registry.config("hexapod",
     "tiny", grid_side=2, horizon=2, predictor_hidden=8, proposer_hidden=8,
     spread_objective="softmin", softmin_temperature=1e-4,
 )  # fmt: skip
@@ -201,23 +212,26 @@ def _zero_gravity():
     mj_model = _contact_free(hexapod.load_mj_model())
     mj_model.opt.gravity[:] = 0.0
     start_data = mjx.make_data(mjx.put_model(mj_model))
-    physics = rollouts.make_hexapod_physics(OPTIONS, start_data, mj_model, N_SUBSTEPS)
+    physics = hexapod_dynamics.differentiable(OPTIONS, start_data, mj_model, N_SUBSTEPS)
     return mj_model, physics
 
 
 @pytest.fixture(scope="module")
 def walker():
-    model = hexapod_training.make_hexapod_model(HEXAPOD)
+    model = hexapod_learner.make_model(HEXAPOD)
     rng = np.random.default_rng(3)
     predictor = _params(model.nets.predictor, rng)
     proposer = _params(model.nets.proposer, rng, scale=3.0)
     mj_model, physics = _zero_gravity()
     start = hexapod.relative_sensors(physics.start_state, physics.start_state)
-    counted = {m: _Counted(rollouts.hexapod_rollout(m, physics, OPTIONS)) for m in rollouts.MODES}
+    counted = {
+        m: _Counted(hexapod_dynamics.make_rollout(m, HEXAPOD.horizon, physics, OPTIONS))
+        for m in gradients.MODES
+    }
     sgd = optax.sgd(1.0)
     steps = {
-        m: _jit(hexapod_training.make_proposer_steps(model, sgd, HEXAPOD, 1, counted[m]))
-        for m in rollouts.MODES
+        m: _jit(hexapod_learner.make_proposer_steps(model, sgd, HEXAPOD, 1, counted[m]))
+        for m in gradients.MODES
     }
 
     def step(mode, params):
@@ -269,7 +283,7 @@ def _hexapod_loss(model, final_states):
 def test_hexapod_modes_forward_values_and_hybrid_gradient(walker):
     model, start = walker["model"], walker["start"]
     params = {"predictor": walker["predictor"], "proposer": walker["proposer"]}
-    results = {m: walker["step"](m, walker["proposer"]) for m in rollouts.MODES}
+    results = {m: walker["step"](m, walker["proposer"]) for m in gradients.MODES}
     true = _c_walk(model, walker["proposer"], walker["mj_model"])  # [G, T, 24]
     np.testing.assert_allclose(
         results["true"][0], _hexapod_loss(model, jnp.asarray(true[:, -1])), rtol=1e-6
@@ -307,7 +321,7 @@ def test_hexapod_modes_forward_values_and_hybrid_gradient(walker):
                     strict=True):  # fmt: skip
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-9)
     # The learned rollout's first actions read the same start.
-    learned_actions, _, _ = hexapod_training.imagine_grid(model, params, start, 2)
+    learned_actions, _, _ = hexapod_dynamics.imagine_grid(model, params, start, 2)
     np.testing.assert_allclose(
         learned_actions[:, 0], propose(params["proposer"], jnp.broadcast_to(start, (4, 24)),
                                        model.grid), atol=1e-12)  # fmt: skip
@@ -326,7 +340,7 @@ def test_switching_modes_traces_each_mode_once(arm, walker):
                 assert np.isfinite(loss)
     for fixture in (arm, walker):
         assert {m: c.traces for m, c in fixture["counted"].items()} == dict.fromkeys(
-            rollouts.MODES, 1
+            gradients.MODES, 1
         )
 
 
@@ -350,11 +364,11 @@ def _toy_step(weights):
 def _toy_walk(options, weights, proposer, model, horizon=3):
     rng = np.random.default_rng(6)
     qpos0 = jnp.asarray(rng.normal(size=25) * 0.1)
-    physics = rollouts.HexapodPhysics(None, None, _Data(qpos0), hexapod.sensors(_Data(qpos0)),
+    physics = hexapod_dynamics.DifferentiablePhysics(None, None, _Data(qpos0), hexapod.sensors(_Data(qpos0)),
                                       N_SUBSTEPS, 0.01, None)  # fmt: skip
     start = hexapod.relative_sensors(physics.start_state, physics.start_state)
     params = {"proposer": proposer}
-    _, states = rollouts._true_walk(model, params, start, model.grid[0], horizon, physics,
+    _, states = hexapod_dynamics._true_walk(model, params, start, model.grid[0], horizon, physics,
                                     options, _toy_step(weights))  # fmt: skip
     return states
 
@@ -367,7 +381,7 @@ def test_segments_and_truncation_cut_the_physics_gradient_only(walker):
     step = _toy_step(weights)
     qpos0 = jnp.asarray(np.random.default_rng(6).normal(size=25) * 0.1)
     readout = jnp.array([1.0, -0.5])
-    full = rollouts.GradientOptions()
+    full = gradients.GradientOptions()
     variants = {"full": full, "segment=1": dataclasses.replace(full, segment=1),
                 "segment=2": dataclasses.replace(full, segment=2),
                 "truncate=1": dataclasses.replace(full, truncate=1)}  # fmt: skip
@@ -420,12 +434,12 @@ def test_segments_and_truncation_cut_the_physics_gradient_only(walker):
 
 def test_bad_options_and_modes_fail_before_compiling():
     with pytest.raises(ValueError, match="unknown mode 'adjoint'"):
-        rollouts.reacher_rollout("adjoint")
+        reacher_dynamics.make_rollout("adjoint")
     with pytest.raises(ValueError, match="needs the physics"):
-        rollouts.hexapod_rollout("true")
+        hexapod_dynamics.make_rollout("true", 2)
     with pytest.raises(ValueError, match="solver_iterations must be 1"):
-        rollouts.GradientOptions(solver_iterations=8).validate()
+        gradients.GradientOptions(solver_iterations=8).validate()
     with pytest.raises(ValueError, match="segment must be"):
-        rollouts.GradientOptions(segment=0).validate()
+        gradients.GradientOptions(segment=0).validate()
     with jax.enable_x64(False), pytest.raises(ValueError, match="jax_enable_x64"):
-        rollouts.GradientOptions(float64=True).validate()
+        gradients.GradientOptions(float64=True).validate()

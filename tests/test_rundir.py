@@ -4,6 +4,7 @@ Everything here fails before anything is compiled (pure Python and the CLI's che
 
 import errno
 import json
+import math
 import os
 import pathlib
 import subprocess
@@ -13,7 +14,10 @@ import time
 
 import pytest
 
-from mjx_affordance import checkpoint, cli, configs, rundir
+from mjx_affordance import checkpoint, cli, gradients, registry, rundir
+from mjx_affordance.algorithm import loop, runs
+from mjx_affordance.robots.hexapod import config as hexapod_config
+from mjx_affordance.robots.reacher import config as reacher_config
 
 
 def _files(out: pathlib.Path) -> dict[str, bytes]:
@@ -37,7 +41,7 @@ def _train(out, *flags) -> list[str]:
 def _fake_run(out: pathlib.Path, kind: str = "train") -> pathlib.Path:
     """A directory the package would have written (a marker, a config and a checkpoint folder)."""
     (out / "checkpoints" / "0").mkdir(parents=True)
-    (out / "config.json").write_text(configs.reacher_config("tiny").to_json())
+    (out / "config.json").write_text(registry.config("reacher", "tiny").to_json())
     (out / "history.json").write_text("[]")
     rundir.write_marker(out, kind)
     return out
@@ -51,9 +55,7 @@ def no_training(monkeypatch):
     def refuse(*args, **kwargs):
         raise AssertionError("trained")
 
-    from mjx_affordance import pipeline
-
-    monkeypatch.setattr(pipeline, "_run_stages", refuse)
+    monkeypatch.setattr(loop, "_run_stages", refuse)
 
 
 def test_overwrite_refuses_a_directory_the_package_did_not_write(tmp_path, capsys, no_training):
@@ -108,16 +110,18 @@ def test_other_kinds_of_directory_are_refused(tmp_path, capsys, no_training):
     assert _files(ablation) == before
 
 
-@pytest.mark.parametrize("command", ["ablate", "rl"])
-def test_ablate_and_rl_refuse_an_out_in_their_run(tmp_path, capsys, command):
+def test_rl_refuses_an_out_in_its_run_and_ablate_a_run_as_out(tmp_path, capsys):
     run = _fake_run(tmp_path / "run")
     before = _files(run)
     for out in (run, run / "sub"):
         line = _cli_error(
-            capsys, [command, "reacher", "--run", str(run), "--out", str(out), "--overwrite",
+            capsys, ["rl", "reacher", "--run", str(run), "--out", str(out), "--overwrite",
                      "--preset", "tiny", "--no-cache"],
         )  # fmt: skip
         assert f"--out {out} is" in line and f"--run {run}" in line
+    for flags in ((), ("--resume",), ("--overwrite",)):
+        argv = ["ablate", "reacher", "--out", str(run), "--no-cache", *flags]
+        assert "holds a training run, not ablation results" in _cli_error(capsys, argv)
     assert _files(run) == before
 
 
@@ -204,22 +208,22 @@ def test_a_second_writer_fails_at_once_naming_the_holder(tmp_path, capsys, no_tr
 
 
 def test_non_finite_numbers_are_rejected_wherever_nan_is():
-    from mjx_affordance import ablation, rl, rollouts
+    from mjx_affordance import rl
 
-    for make, fields in ((configs.reacher_config, configs.ReacherConfig),
-                         (configs.hexapod_config, configs.HexapodConfig)):  # fmt: skip
+    for robot, fields in (("reacher", reacher_config.ReacherConfig),
+                          ("hexapod", hexapod_config.HexapodConfig)):  # fmt: skip
         for field in dataclasses_fields(fields):
-            if isinstance(getattr(make("tiny"), field), float):
+            if isinstance(getattr(registry.config(robot, "tiny"), field), float):
                 for value in (float("inf"), float("-inf"), float("nan")):
                     with pytest.raises(ValueError, match=field):
-                        make("tiny", **{field: value})
+                        registry.config(robot, "tiny", **{field: value})
     for field in ("learning_rate", "entropy_cost", "discounting", "success_radius"):
         with pytest.raises(ValueError, match=f"{field} must be a finite number"):
             rl.rl_config("reacher", "tiny", **{field: float("inf")})
-    with pytest.raises(ValueError, match="proposer_lr must be > 0 and finite"):
-        ablation.AblationConfig(proposer_lr=float("inf")).validate()
     with pytest.raises(ValueError, match="clip_norm must be > 0 and finite"):
-        rollouts.GradientOptions(clip_norm=float("inf")).validate()
+        gradients.GradientOptions(clip_norm=float("inf")).validate()
+    with pytest.raises(ValueError, match="clip_norm must be > 0 and finite"):
+        registry.config("reacher", "tiny", gradient=gradients.GradientOptions(clip_norm=math.inf))
 
 
 def dataclasses_fields(cls) -> list[str]:
@@ -231,10 +235,12 @@ def dataclasses_fields(cls) -> list[str]:
 def test_every_file_a_run_writes_is_listed_as_its_own():
     """rundir.OWNED names every file that the writers of each kind create (the evaluation's
     figures included), so that --overwrite can delete exactly those."""
-    from mjx_affordance import ablation, evaluation, pipeline, rl_results
+    from mjx_affordance.ablation import sweep
+    from mjx_affordance.algorithm import evaluate as evaluation
+    from mjx_affordance.rl import results as rl_results
 
     assert evaluation.METRICS_NAME in rundir.OWNED["train"]
-    assert pipeline.EXPORT_NAME in rundir.OWNED["export"]
-    assert ablation.MODES_DIR in rundir.OWNED["ablation"]
+    assert runs.EXPORT_NAME in rundir.OWNED["export"]
+    assert sweep.RUNS_DIR in rundir.OWNED["ablation"]
     assert "interface.json" in rundir.OWNED["rl"] and rl_results  # rl_results writes it
     assert json.loads(json.dumps(rundir.OWNED))  # plain names

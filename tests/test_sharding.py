@@ -22,7 +22,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_affordance import configs, hexapod_pipeline, pipeline, platform, sharding
+from mjx_affordance import platform, registry, sharding
+from mjx_affordance.robots.hexapod import stages as hexapod_stages
+from mjx_affordance.robots.reacher import stages as reacher_stages
 
 CACHE = str(pathlib.Path.home() / ".cache/mjx_affordance/jax-tests")
 
@@ -50,12 +52,15 @@ _SCRIPT = textwrap.dedent(
     from mjx_affordance import platform
     platform.configure(compilation_cache=sys.argv[1])
     import jax, numpy as np
-    from mjx_affordance import checkpoint, configs, hexapod_pipeline, pipeline, sharding
+    from mjx_affordance import checkpoint, registry, sharding
+    from mjx_affordance.algorithm import loop, steps
+    from mjx_affordance.robots.hexapod import stages as hexapod_stages
+    from mjx_affordance.robots.reacher import stages as reacher_stages
 
     out, overrides = sys.argv[2], json.loads(sys.argv[3])
     # A few proposer steps: the hard-min spread sends its gradient to the closest pair, so over
     # many steps a rounding-level difference can switch the pair and the trajectories part.
-    pipeline._PROPOSER_CHUNK = hexapod_pipeline._PROPOSER_CHUNK = overrides["proposer_steps"]
+    steps.PROPOSER_CHUNK = overrides["proposer_steps"]
     assert len(jax.devices()) == 2, jax.devices()
     meshes = {1: sharding.make_mesh(jax.devices()[:1]), 2: sharding.make_mesh()}
     arrays, report = {}, {"seconds": {}}
@@ -65,18 +70,18 @@ _SCRIPT = textwrap.dedent(
         return [len(x.device_set), not x.is_fully_replicated]
 
     progress = type("Progress", (), {"set_postfix": lambda self, **kw: None})()
-    stage_key = lambda stage: jax.random.fold_in(jax.random.key(0), stage)  # as pipeline.run
+    stage_key = lambda stage: jax.random.fold_in(jax.random.key(0), stage)  # as loop.run
     key = stage_key(0)
 
     for n, mesh in meshes.items():
         begin = time.perf_counter()
-        reacher = pipeline.ReacherExperiment(
-            configs.reacher_config("tiny", **overrides["reacher"]), mesh
+        reacher = reacher_stages.ReacherStages(
+            registry.config("reacher", "tiny", **overrides["reacher"]), mesh
         )
         state = reacher.initial_state()
         reacher.compile(state)
         for stage in (0, 1):  # random data, then the proposer's (its actions on split images)
-            state, log = reacher.run_stage(stage, state, stage_key(stage), progress)
+            state, log = loop.run_stage(reacher, stage, state, stage_key(stage), progress)
             arrays.update({f"reacher{n}/stage{stage}_{k}": np.asarray(v) for k, v in log.items()
                            if k.startswith(("predictor_", "proposer_")) and not k.endswith("_s")})
         for field in ("images", "actions", "outcomes"):
@@ -85,7 +90,7 @@ _SCRIPT = textwrap.dedent(
             arrays[f"reacher{n}/param{i}"] = np.asarray(leaf)
         if n == 2:
             compiled = reacher.compiled
-            scenes = compiled.sample_scenes(jax.random.key(1))
+            scenes = compiled["sample_scenes"](jax.random.key(1))
             mngr = checkpoint.manager(out + "/checkpoint", 1)  # a resume on several devices
             checkpoint.save(mngr, 0, state, [{"stage": 0}])
             restored, _ = checkpoint.restore(mngr, 0, reacher.initial_state())
@@ -96,24 +101,24 @@ _SCRIPT = textwrap.dedent(
                     bool(np.array_equal(a, b)) for a, b in
                     zip(jax.tree.leaves(state), jax.tree.leaves(restored), strict=True)
                 ),
-                "images": spans(compiled.sim.images(scenes)),
+                "images": spans(reacher.sim.images(scenes)),
                 "param": spans(jax.tree.leaves(state["params"])[0]),
                 "dataset": spans(state["dataset"].images),
-                "epoch_all_reduce": "all-reduce" in compiled.predictor_epoch.as_text(),
-                "proposer_all_reduce": "all-reduce" in compiled.proposer_steps.as_text(),
+                "epoch_all_reduce": "all-reduce" in compiled["predictor_epoch"].as_text(),
+                "proposer_all_reduce": "all-reduce" in compiled["proposer_steps"].as_text(),
             }
         report["seconds"][f"reacher{n}"] = time.perf_counter() - begin
 
         begin = time.perf_counter()
-        hexapod = hexapod_pipeline.HexapodExperiment(
-            configs.hexapod_config("tiny", **overrides["hexapod"]), mesh
+        hexapod = hexapod_stages.HexapodStages(
+            registry.config("hexapod", "tiny", **overrides["hexapod"]), mesh
         )
         # Stage 0 without its agreement check (another physics program, on the G = 9 grid).
         state = hexapod.initial_state()
         hexapod.compile(state)
-        state, _ = hexapod._collect(0, state, jax.random.fold_in(key, 1))
-        state, log = hexapod._train_predictor(0, state, jax.random.fold_in(key, 2), progress)
-        state, more = hexapod._train_proposer(0, state, jax.random.fold_in(key, 3), progress)
+        state, _ = hexapod.collect(0, state, jax.random.fold_in(key, 1))
+        state, log = hexapod.train_predictor(0, state, jax.random.fold_in(key, 2), progress)
+        state, more = hexapod.train_proposer(0, state, jax.random.fold_in(key, 3), progress)
         log.update(more)
         arrays.update({f"hexapod{n}/{k}": np.asarray(v) for k, v in log.items()
                        if k.startswith(("predictor_", "proposer_")) and not k.endswith("_s")})
@@ -124,7 +129,7 @@ _SCRIPT = textwrap.dedent(
         if n == 2:
             sim, batch = hexapod.sim, hexapod.config.collect_batch
             # The closed-loop actions of a playout batch (B = 20 worlds) and of the G = 9 grid:
-            # HexapodSimulator._place puts every program's worlds, the MJX physics' too (not
+            # Simulator._place puts every program's worlds, the MJX physics' too (not
             # compiled here: its C MuJoCo stand-in runs on the host).
             proposer, zeros = state["params"]["proposer"], np.zeros((batch, 36), np.float32)
             playout_actions = sim._actions(proposer, zeros[:, :24], zeros[:, :2], zeros)
@@ -228,8 +233,8 @@ def test_divisibility_errors_name_the_field_and_device_count():
     two = type("Mesh", (), {"size": 2})()  # check_divisible reads only .size
     with pytest.raises(ValueError, match=r"collect_batch \(5\) .* number of devices \(2\)"):
         sharding.check_divisible(two, predictor_batch=4, collect_batch=5)
-    config = configs.reacher_config("tiny", predictor_batch=24, proposer_batch=25)
+    config = registry.config("reacher", "tiny", predictor_batch=24, proposer_batch=25)
     with pytest.raises(ValueError, match=r"proposer_batch \(25\) .*devices \(2\)"):
-        pipeline.ReacherExperiment(config, two)
+        reacher_stages.ReacherStages(config, two)
     with pytest.raises(ValueError, match=r"predictor_batch \(5\) .*devices \(2\)"):
-        hexapod_pipeline.HexapodExperiment(configs.hexapod_config("tiny", predictor_batch=5), two)
+        hexapod_stages.HexapodStages(registry.config("hexapod", "tiny", predictor_batch=5), two)

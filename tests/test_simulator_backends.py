@@ -7,9 +7,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from mjx_affordance import configs, data
-from mjx_affordance.envs import reacher
-from mjx_affordance.envs import reacher_constants as C
+from mjx_affordance import physics, registry
+from mjx_affordance.robots.reacher import constants as C
+from mjx_affordance.robots.reacher import env as reacher
+from mjx_affordance.robots.reacher import sim as reacher_sim
 
 BATCH = 16  # worlds in every compiled call here (one MJX compile for the module)
 # MJX (float32) vs C MuJoCo (float64): max abs difference over a world's 24 outcome numbers (length
@@ -28,15 +29,15 @@ CONTACT_MEDIAN_ATOL = 1e-4
 def cases(reacher_model):
     """16 random 3-5 obstacle scenes and random actions, outcomes of both backends."""
     scene_key, action_key = jax.random.split(jax.random.key(1))
-    scenes = data.sample_scenes(scene_key, BATCH, min_obstacles=3)
-    actions = data.random_actions(action_key, BATCH)
+    scenes = reacher_sim.sample_scenes(scene_key, BATCH, min_obstacles=3)
+    actions = reacher_sim.random_actions(action_key, BATCH)
 
     def both(scene, action):  # reacher.act_from_rest, the MJX simulator's program, plus sensors
         d = reacher.simulate_action(reacher_model, reacher.rest_data(reacher_model, scene), action)
         return d.sensordata, reacher.outcome(d)
 
     sensordata, mjx_outcomes = jax.jit(jax.vmap(both))(scenes, actions)
-    c_sim = data.MujocoReacherSimulator(reacher_model, BATCH)
+    c_sim = reacher_sim.Simulator("mujoco", BATCH)
     c_outcomes = c_sim.outcomes(scenes, actions)
     return scenes, actions, np.asarray(sensordata), np.asarray(mjx_outcomes), c_sim, c_outcomes
 
@@ -87,7 +88,7 @@ def test_c_and_mjx_outcomes_agree(cases):
 
 def test_rollout_chunks_and_reuses_buffers(cases, reacher_model):
     scenes, actions, _, _, c_sim, c_outcomes = cases
-    small = data.MujocoReacherSimulator(reacher_model, 5)  # 16 worlds in chunks 5, 5, 5, 1
+    small = reacher_sim.Simulator("mujoco", 5)  # 16 worlds in chunks 5, 5, 5, 1
     np.testing.assert_array_equal(small.outcomes(scenes, actions), c_outcomes)
     np.testing.assert_array_equal(c_sim.outcomes(scenes, actions), c_outcomes)  # a second call
     half = jax.tree.map(lambda x: x[:7], (scenes, actions))
@@ -98,23 +99,23 @@ def test_unstable_c_world_gives_nan(reacher_model):
     m = copy.copy(reacher.load_mj_model())
     m.actuator_gainprm[:, 0] = 1e8  # absurd servo stiffness: C MuJoCo resets the simulation
     m.actuator_biasprm[:, 1] = -1e8
-    sim = data.MujocoReacherSimulator(reacher_model, 2, mj_model=m)
-    out = sim.outcomes(data.sample_scenes(jax.random.key(0), 2), np.ones((2, 8), np.float32))
+    sim = reacher_sim.Simulator("mujoco", 2, mj_model=m)
+    out = sim.outcomes(reacher_sim.sample_scenes(jax.random.key(0), 2), np.ones((2, 8), np.float32))
     assert np.all(np.isnan(out))
 
 
 def test_backend_selection(reacher_model):
     assert jax.default_backend() == "cpu"
-    assert data.resolve_sim_backend("auto") == "mujoco"
-    tiny = configs.reacher_config("tiny")
+    assert physics.resolve_backend("auto") == "mujoco"
+    tiny = registry.config("reacher", "tiny")
     assert tiny.sim_backend == "auto"
-    sim = data.make_reacher_simulator(tiny, BATCH)
-    assert isinstance(sim, data.MujocoReacherSimulator) and sim.backend == "mujoco"
+    sim = reacher_sim.make_simulator(tiny, BATCH)
+    assert sim.backend == "mujoco"
     assert sim.batch == BATCH
-    sim = data.make_reacher_simulator(configs.reacher_config("tiny", sim_backend="mjx"))
-    assert type(sim) is data.ReacherSimulator and sim.batch == tiny.collect_batch
-    assert type(data.make_reacher_simulator("mujoco", 3)) is data.MujocoReacherSimulator
+    sim = reacher_sim.make_simulator(registry.config("reacher", "tiny", sim_backend="mjx"))
+    assert sim.backend == "mjx" and sim.batch == tiny.collect_batch
+    assert reacher_sim.Simulator("mujoco", 3).backend == "mujoco"
     with pytest.raises(ValueError, match="sim_backend"):
-        configs.reacher_config("tiny", sim_backend="warp")
+        registry.config("reacher", "tiny", sim_backend="warp")
     with pytest.raises(ValueError, match="sim_backend"):
-        data.resolve_sim_backend("gpu")
+        physics.resolve_backend("gpu")

@@ -12,7 +12,8 @@ Examples::
     mjx-affordance evaluate runs/quick
     mjx-affordance export runs/quick --out runs/quick-params
     mjx-affordance demo --out runs/demo
-    mjx-affordance ablate reacher --run runs/quick --out runs/ablation --seeds 3 --steps 200
+    mjx-affordance train reacher --preset tiny --dynamics true --out runs/true
+    mjx-affordance ablate reacher --preset tiny --out runs/ablation --seeds 3
     mjx-affordance rl hexapod --run runs/hexapod-quick --action-space raw affordance --seeds 3
 """
 
@@ -25,6 +26,10 @@ from typing import Annotated, Literal
 
 import tyro
 
+from mjx_affordance import registry
+
+Robot = Literal[tuple(registry.names())]  # type: ignore[valid-type]
+Preset = Literal["tiny", "quick", "paper"]
 _CACHE = pathlib.Path.home() / ".cache" / "mjx_affordance" / "jax"
 
 
@@ -35,10 +40,11 @@ class Demo:
     out: pathlib.Path = pathlib.Path("runs/demo")
     """Output directory (PNG figures and demo.json)."""
     seed: int = 0
-    num_actions: int = 256
-    """Random arm actions per scene."""
-    num_gaits: int = 16
-    """Random hexapod gaits (5 actions = 10 gait cycles each)."""
+    robots: tuple[Robot, ...] = ()
+    """The robots (default: all)."""
+    samples: int | None = None
+    """Random actions (the reacher, per scene) or gaits (the hexapod) per robot; default each
+    robot's own (256, 16)."""
     no_cache: bool = False
     """Turn JAX's persistent compilation cache off."""
 
@@ -47,11 +53,16 @@ class Demo:
 class Train:
     """Run Algorithm 1 (collect, predictor, proposer, repeat) and write checkpoints to --out."""
 
-    robot: Annotated[Literal["reacher", "hexapod"], tyro.conf.Positional]
-    preset: Literal["tiny", "quick", "paper"] = "quick"
+    robot: Annotated[Robot, tyro.conf.Positional]
+    preset: Preset = "quick"
     out: pathlib.Path = pathlib.Path("runs/quick")
     seed: int | None = None
     """Overrides the preset's seed."""
+    dynamics: Literal["learned", "true", "hybrid"] | None = None
+    """What the proposer trains through: the learned predictor (the paper, the presets'),
+    MJX's differentiable physics, or hybrid (MJX forward, the predictor's Jacobians back)."""
+    float64: bool = False
+    """Run the MJX dynamics in float64 (turns on jax_enable_x64 for the whole run)."""
     set: tuple[str, ...] = ()
     """Config overrides as FIELD=VALUE (see configs.py), e.g. --set proposer_lr=3e-5."""
     resume: bool = False
@@ -87,30 +98,25 @@ class Export:
 
 @dataclasses.dataclass(frozen=True)
 class Ablate:
-    """Train the proposer through learned, true (MJX) and hybrid dynamics from one trained run
-    and compare them on the true simulator (metrics.json, history.json, spread_vs_updates.png)."""
+    """Train ROBOT through learned, true (MJX) and hybrid dynamics, seeds x modes whole runs, and
+    compare them on the true simulator (metrics.json, spread_vs_physics_steps.png)."""
 
-    robot: Annotated[Literal["reacher", "hexapod"], tyro.conf.Positional]
-    run: pathlib.Path | None = None
-    """A trained run of ROBOT (its predictor and config); none: train --preset into OUT/run."""
-    preset: Literal["tiny", "quick", "paper"] = "tiny"
-    """The preset of the run trained when --run is not given."""
+    robot: Annotated[Robot, tyro.conf.Positional]
+    preset: Preset = "tiny"
+    """The Algorithm-1 preset of every run."""
     out: pathlib.Path = pathlib.Path("runs/ablation")
-    seeds: int | None = None
-    """Proposers per mode (default: ablation.AblationConfig's)."""
-    steps: int | None = None
-    """Proposer updates per mode and seed (default: ablation.AblationConfig's)."""
-    modes: tuple[str, ...] = ()
-    """Modes to run, of learned, true, hybrid (default: all)."""
+    seeds: int = 3
+    """Runs per mode (seeds first-seed, first-seed + 1, ...)."""
+    first_seed: int = 0
+    modes: tuple[Literal["learned", "true", "hybrid"], ...] = ("learned", "true", "hybrid")
     set: tuple[str, ...] = ()
-    """AblationConfig overrides as FIELD=VALUE, gradient.FIELD=VALUE for the gradient options,
-    e.g. --set eval_every=50 gradient.segment=1 gradient.clip_norm=10."""
+    """Config overrides of every run as FIELD=VALUE, e.g. --set proposer_steps=200."""
     float64: bool = False
-    """Run the physics in float64 (turns on jax_enable_x64 for the whole run)."""
+    """Run the MJX dynamics in float64 (turns on jax_enable_x64 for the whole run)."""
     resume: bool = False
-    """Keep the modes already finished in --out (same settings, same run); train the others."""
+    """Keep the runs already in --out (same settings) and train the missing ones."""
     overwrite: bool = False
-    """Replace the ablation results in --out."""
+    """Replace the ablation in --out."""
     no_cache: bool = False
     """Turn JAX's persistent compilation cache off."""
 
@@ -120,18 +126,19 @@ class RL:
     """Brax PPO on goal reaching with raw actions against the affordance space (omega) as the
     action; writes metrics.json, history.json and learning_curves.png to --out."""
 
-    robot: Annotated[Literal["reacher", "hexapod"], tyro.conf.Positional]
+    robot: Annotated[Robot, tyro.conf.Positional]
     action_space: tuple[Literal["raw", "affordance"], ...] = ("raw", "affordance")
     """Action spaces to train, each with the same number of env (and physics) steps."""
     seeds: int | None = None
     """PPO seeds per action space (default: the preset's)."""
-    preset: Literal["tiny", "quick", "paper"] = "quick"
-    """The RL preset (rl.RL_PRESETS), and the Algorithm-1 preset trained when --run is not given."""
+    preset: Preset = "quick"
+    """The RL preset (the robot's rl_env.PRESETS), and the Algorithm-1 preset trained when --run
+    is not given."""
     run: pathlib.Path | None = None
     """A trained run of ROBOT (its proposer); none: train --preset into OUT/proposer first."""
     out: pathlib.Path = pathlib.Path("runs/rl")
     set: tuple[str, ...] = ()
-    """RLConfig overrides as FIELD=VALUE (see rl.py), e.g. --set num_timesteps=100000."""
+    """RLConfig overrides as FIELD=VALUE (see rl/config.py), e.g. --set num_timesteps=100000."""
     resume: bool = False
     """Keep the (action space, seed) runs already in --out and train only the missing ones."""
     overwrite: bool = False
@@ -140,20 +147,35 @@ class RL:
     """Turn JAX's persistent compilation cache off."""
 
 
-def _train(args: Train) -> None:
+def _robot_config(robot: str, preset: str, items: tuple[str, ...], **fields):
+    """A validated preset of ``robot`` with ``--set`` overrides and fields (before any compile)."""
     from mjx_affordance import configs
 
-    overrides = configs.parse_overrides(args.set, configs.CONFIGS[args.robot])
-    if args.seed is not None:
-        overrides["seed"] = args.seed
-    make_config = {"reacher": configs.reacher_config, "hexapod": configs.hexapod_config}
-    config = make_config[args.robot](args.preset, **overrides)  # validates before any compile
-    from mjx_affordance import checkpoint, evaluation, pipeline, rundir
+    overrides = configs.parse_overrides(items, registry.get(robot).config_class)
+    return registry.config(robot, preset, **{**overrides, **fields})
+
+
+def _float64(on: bool) -> None:
+    if on:
+        import jax
+
+        jax.config.update("jax_enable_x64", True)
+
+
+def _train(args: Train) -> None:
+    _float64(args.float64)
+    fields = {"seed": args.seed, "dynamics": args.dynamics}
+    fields = {name: value for name, value in fields.items() if value is not None}
+    items = args.set + (("gradient.float64=true",) if args.float64 else ())
+    config = _robot_config(args.robot, args.preset, items, **fields)
+    from mjx_affordance import checkpoint, rundir
+    from mjx_affordance.algorithm import evaluate as evaluation
+    from mjx_affordance.algorithm import runs
 
     rundir.check_writable(args.out, "train", resume=args.resume, overwrite=args.overwrite)
     before = checkpoint.steps(args.out) if args.resume else []
     start = time.perf_counter()
-    pipeline.train(config, args.out, resume=args.resume, overwrite=args.overwrite)
+    runs.train(config, args.out, resume=args.resume, overwrite=args.overwrite)
     after = checkpoint.steps(args.out)
     trained = after != before
     if not trained:
@@ -171,7 +193,7 @@ def _train(args: Train) -> None:
 
 
 def _evaluate(args: Evaluate) -> None:
-    from mjx_affordance import evaluation
+    from mjx_affordance.algorithm import evaluate as evaluation
 
     values = evaluation.evaluate_run(args.run_dir)
     for key in sorted(values):
@@ -180,39 +202,29 @@ def _evaluate(args: Evaluate) -> None:
 
 
 def _export(args: Export) -> None:
-    from mjx_affordance import pipeline
+    from mjx_affordance.algorithm import runs
 
-    info = pipeline.export_run(args.run_dir, args.out)
+    info = runs.export_run(args.run_dir, args.out)
     before, after = info["checkpoint_bytes_source"] / 2**20, info["checkpoint_bytes"] / 2**20
     print(f"exported step {info['step']} of {args.run_dir} to {args.out}: checkpoint "
           f"{after:.1f} MiB (was {before:.1f})")  # fmt: skip
 
 
 def _ablate(args: Ablate) -> None:
-    from mjx_affordance import ablation, ablation_results
+    from mjx_affordance import ablation
 
-    fields = {"robot": args.robot}
-    for name in ("seeds", "steps"):
-        if getattr(args, name) is not None:
-            fields[name] = getattr(args, name)
-    if args.modes:
-        fields["modes"] = args.modes
+    _float64(args.float64)
     items = args.set + (("gradient.float64=true",) if args.float64 else ())
-    if args.float64:
-        import jax
-
-        jax.config.update("jax_enable_x64", True)
-    config = ablation.config_with_overrides(items, **fields)  # validates before any compile
-    # run() checks --out and --run before anything is compiled.
-    summary = ablation.run(
-        config, args.out, args.run, args.preset, resume=args.resume, overwrite=args.overwrite
-    )
-    print(ablation_results.table(summary))
-    print(f"metrics, curves and spread_vs_updates.png in {args.out}")
+    base = _robot_config(args.robot, args.preset, items)
+    config = ablation.AblationConfig(base, args.modes, args.seeds, args.first_seed).validate()
+    summary = ablation.run(config, args.out, resume=args.resume, overwrite=args.overwrite)
+    print(ablation.table(summary))
+    print(f"runs, metrics.json and spread_vs_physics_steps.png in {args.out}")
 
 
 def _rl(args: RL) -> None:
-    from mjx_affordance import rl, rl_results
+    from mjx_affordance import rl
+    from mjx_affordance.rl import results as rl_results
 
     fields = {**rl.parse_overrides(args.set), "action_spaces": args.action_space}
     if args.seeds is not None:
@@ -234,11 +246,9 @@ def _rl(args: RL) -> None:
 def _demo(args: Demo) -> None:
     from mjx_affordance import demo
 
-    if args.num_actions < 1 or args.num_gaits < 1:
-        raise ValueError("num_actions and num_gaits must be >= 1")
-    summary = demo.run(
-        args.out, seed=args.seed, num_actions=args.num_actions, num_gaits=args.num_gaits
-    )
+    if args.samples is not None and args.samples < 1:
+        raise ValueError(f"samples must be >= 1, got {args.samples}")
+    summary = demo.run(args.out, seed=args.seed, robots=args.robots or None, samples=args.samples)
     for key, value in summary.items():
         print(f"{key}: {value:.3f}")
     print(f"figures in {args.out}")

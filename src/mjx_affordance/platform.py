@@ -20,6 +20,15 @@ RECORDED_PACKAGES = (
 )  # fmt: skip
 
 
+# XLA's lowest optimisation effort: 2-3x faster compiles of the MJX gradient programs on a CPU,
+# ~3x slower execution (smoke runs and tests: ``jax.jit(fn, compiler_options=...)``).
+FAST_COMPILE_OPTIONS = {
+    "exec_time_optimization_effort": -1.0,
+    "xla_backend_optimization_level": 0,
+    "xla_llvm_disable_expensive_passes": True,
+}
+
+
 def _backends_started() -> bool:
     xla_bridge = sys.modules.get("jax._src.xla_bridge")
     return bool(xla_bridge is not None and getattr(xla_bridge, "_backends", None))

@@ -36,7 +36,7 @@ _TRAIN = (
 OWNED = {
     "train": _TRAIN,
     "export": (*_TRAIN, "export.json"),
-    "ablation": ("config.json", "metrics.json", "history.json", "spread_vs_updates.png", "modes"),
+    "ablation": ("config.json", "metrics.json", "spread_vs_physics_steps.png", "runs"),
     "rl": ("config.json", "history.json", "interface.json", "metrics.json", "learning_curves.png"),
 }
 _NOUNS = {"train": "training run", "export": "exported run", "ablation": "ablation results",

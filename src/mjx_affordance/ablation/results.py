@@ -1,0 +1,65 @@
+"""What ``mjx-affordance ablate`` writes, summarised: metrics.json's per-mode block (mean and
+standard deviation over seeds of every run metric), its markdown table and the figure of the
+robot's spread against physics steps and wall-clock (``sweep.py`` lists the files)."""
+
+import pathlib
+
+import numpy as np
+
+from mjx_affordance import viz
+
+
+def mean_std(values) -> dict:
+    """{"mean", "std", "per_seed"} of per-seed numbers (std with ddof = 1; 0 for one seed)."""
+    array = np.asarray(values, np.float64)
+    std = float(np.std(array, ddof=1)) if array.size > 1 else 0.0
+    return {"mean": float(np.mean(array)), "std": std, "per_seed": array.tolist()}
+
+
+def _numeric(value) -> bool:
+    return isinstance(value, int | float | np.number) and not isinstance(value, bool)
+
+
+def summarise(per_mode: dict[str, list[dict]]) -> dict:
+    """{mode: {metric: mean_std over seeds}} of every number all of a mode's runs report."""
+    summary = {}
+    for mode, runs in per_mode.items():
+        names = [
+            k for k, v in runs[0].items() if _numeric(v) and all(_numeric(r.get(k)) for r in runs)
+        ]
+        summary[mode] = {name: mean_std([r[name] for r in runs]) for name in names}
+    return summary
+
+
+def table(summary: dict) -> str:
+    """A markdown table of metrics.json: one row per mode, mean +- std over seeds of the robot's
+    summary keys, its physics steps and wall-clock."""
+    columns = [*summary["summary_keys"], "physics_steps", "wall_clock_s"]
+    modes = summary["per_mode"]
+    columns = [c for c in columns if all(c in m for m in modes.values())]
+    rows = ["| mode | " + " | ".join(columns) + " |", "|" + " --- |" * (len(columns) + 1)]
+    for mode, m in modes.items():
+        cells = [f"{m[c]['mean']:.3g} ± {m[c]['std']:.2g}" for c in columns]
+        rows.append("| " + " | ".join([mode, *cells]) + " |")
+    return "\n".join(rows)
+
+
+def plot(per_mode: dict[str, list[dict]], key: str, path: pathlib.Path) -> pathlib.Path:
+    """The true ``key`` (e.g. the grid's min spacing) of every run against its physics steps and
+    its wall-clock, one colour per mode (a point per seed, a cross at the mode's mean)."""
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    for mode, runs in per_mode.items():
+        y = np.asarray([r.get(key, np.nan) for r in runs], np.float64)
+        panels = ((axes[0], "physics_steps", "physics steps (training)"),
+                  (axes[1], "wall_clock_s", "wall-clock of the run, s"))  # fmt: skip
+        for ax, x_key, label in panels:
+            x = np.asarray([r.get(x_key, np.nan) for r in runs], np.float64)
+            (points,) = ax.plot(x, y, "o", alpha=0.6, label=f"{mode} ({len(runs)} seeds)")
+            ax.plot(np.nanmean(x), np.nanmean(y), "x", color=points.get_color(), markersize=10)
+            ax.set(xlabel=label, ylabel=f"{key} (true simulator)")
+    axes[0].set_xscale("symlog")
+    axes[0].legend()
+    fig.suptitle("learned, true and hybrid dynamics: the grid's true spread and its cost")
+    return viz.save(fig, path)

@@ -1,1 +1,0 @@
-"""MJX environments: the reacher arm among obstacles and the hexapod walker."""

@@ -1,0 +1,1 @@
+"""The package's robots, a folder each with the same file names (``types.py`` lists them)."""

@@ -1,0 +1,150 @@
+"""The hexapod's metrics on the TRUE simulator, from rest, and its figures.
+
+Keys of :func:`evaluate_hexapod` (in-plane displacements from the rest state, physical units; the
+robot's radius is 2, its body's 1):
+
+- ``max_displacement``: the farthest final displacement of the grid's policies (``horizon`` time
+  points); ``random_max_displacement``: the same over as many random gaits (U(-0.25, 0.25)).
+- ``min_spacing`` / ``nn_spacing``: smallest / mean nearest-neighbour distance of the actual grid.
+- ``fold_fraction``: fraction of folded cells of the actual grid (grid.py).
+- ``pred_error_median``: median distance between predicted and actual grid displacements.
+- ``coverage_cells`` / ``random_coverage_cells``: distinct ``coverage_cell``-sized squares of the
+  plane holding a final displacement of the grid / of as many random gaits ("unique coordinates").
+- ``walk_error_median`` / ``walk_error_max``: distance to ``walk_targets`` random reachable targets
+  (the actual grid interpolated at random omegas) after walking to them with control.py (the
+  learned planner, re-planning every time point).
+- ``walk_error_median_measured_then_learned`` / ``walk_error_max_measured_then_learned``: the
+  same walks with control.py's ``measured_then_learned`` planner: the actual map's omega
+  (measured from rest on a lattice of cells half the grid's) held for all time points but the
+  last, which the learned planner re-plans.
+"""
+
+import pathlib
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjx_affordance import grid, losses, viz
+from mjx_affordance.algorithm import evaluate as evaluation
+from mjx_affordance.robots.hexapod import constants as C
+from mjx_affordance.robots.hexapod import control, dynamics, env, figures, learner, sim, walk
+from mjx_affordance.robots.hexapod.config import HexapodConfig
+
+_EVAL_STREAM = 999_999  # fold_in index of the held-out scenes (training uses 0..cycles+1)
+
+
+def _spacing(points: np.ndarray) -> dict:
+    return {
+        "min_spacing": float(np.sqrt(losses.min_pairwise_distance(jnp.asarray(points)))),
+        "nn_spacing": float(losses.mean_nearest_neighbour_distance(jnp.asarray(points))),
+    }
+
+
+def unique_cells(points: np.ndarray, cell: float) -> int:
+    """How many distinct ``cell`` x ``cell`` squares of the plane hold one of ``points`` [N, 2]."""
+    return len({tuple(c) for c in np.floor(np.asarray(points) / cell).astype(np.int64)})
+
+
+def evaluate_hexapod(
+    config: HexapodConfig,
+    model,
+    params: dict,
+    sim,
+) -> tuple[dict, dict]:
+    """All hexapod metrics (module docstring) and the arrays the figures need.
+
+    ``model`` is a learner.HexapodModel, ``sim`` a hexapod_sim.HexapodSimulator.
+    """
+    key = jax.random.fold_in(jax.random.key(config.seed), _EVAL_STREAM)
+    random_key, target_key = jax.random.split(key)
+    side, horizon = config.grid_side, config.horizon
+    outcome = sim.grid_outcomes(params["proposer"], horizon)
+    actual = np.asarray(outcome["displacement"])
+    rest = jnp.asarray(sim.start_state)
+    start = env.relative_sensors(rest, rest)
+    imagine = jax.jit(lambda p, s: dynamics.imagine_grid(model, p, s, horizon))
+    _, means, _ = imagine(params, start)
+    predicted = np.asarray(learner.displacement(means[:, -1], start))
+    _, _, random_states = sim.random_playouts(random_key)
+    random_reached = np.asarray(
+        learner.displacement(random_states[: side * side, horizon - 1], start)
+    )
+    targets = control.random_grid_targets(
+        target_key, jnp.asarray(actual), config.walk_targets, config
+    )
+    walked = walk.walk_to_targets(config, model, params, sim, targets)
+    fine = control.refined_side(side, 2)
+    then_learned = walk.walk_to_targets(
+        config, model, params, sim, targets, planner="measured_then_learned", measure_side=fine
+    )
+    metrics = {
+        "max_displacement": float(np.max(np.linalg.norm(actual, axis=-1))),
+        "random_max_displacement": float(np.max(np.linalg.norm(random_reached, axis=-1))),
+        **_spacing(actual),
+        "fold_fraction": float(grid.fold_fraction(jnp.asarray(actual), side)),
+        "pred_error_median": float(np.median(np.linalg.norm(predicted - actual, axis=-1))),
+        "coverage_cells": unique_cells(actual, config.coverage_cell),
+        "random_coverage_cells": unique_cells(random_reached, config.coverage_cell),
+        "walk_error_median": float(np.median(walked["error"])),
+        "walk_error_max": float(np.max(walked["error"])),
+        "walk_error_median_measured_then_learned": float(np.median(then_learned["error"])),
+        "walk_error_max_measured_then_learned": float(np.max(then_learned["error"])),
+        "walk_targets": int(config.walk_targets),
+    }
+    arrays = {
+        "actual": actual,
+        "predicted": predicted,
+        "trajectory": np.asarray(outcome["trajectory"]),
+        "qpos": np.asarray(outcome["qpos"]),
+        "targets": np.asarray(targets),
+        "walk_path": walked["path"],
+        "random_reached": random_reached,
+    }
+    return metrics, arrays
+
+
+def evaluate(out: pathlib.Path, config: HexapodConfig, stages, state: dict, history: list) -> dict:
+    """The run's metrics (module docstring) and its figures in ``out`` (``types.Robot.evaluate``):
+    ``outcome_grid.png``, ``walks.png``, ``gaits.gif``, ``training_curves.png``."""
+    model = stages.model
+    simulator = sim.make_simulator(config, model.nets.proposer.apply, model.grid)
+    start = time.perf_counter()
+    values, arrays = evaluate_hexapod(config, model, state["params"], simulator)
+    eval_s = time.perf_counter() - start
+    last = history[-1]
+    for name in ("predictor_test_mse", "agreement", "regulariser_on"):
+        values[name] = last.get(name)
+    values["final_predicted_min_spacing"] = last["proposer_min_spacing"][-1]
+    values["cycles"] = len(history)
+    values["agreed"] = config.agreed(last)
+    values["physics_steps"] = physics_steps(config, history)
+    timings = ("collect_s", "predictor_s", "proposer_s", "agreement_s")
+    evaluation.add_wall_clock(values, history, timings, eval_s, simulator)
+    side = config.grid_side
+    figures.plot_hexapod_grid(
+        arrays["actual"], arrays["predicted"], side, arrays["trajectory"], out / "outcome_grid.png",
+        title=f"{side} x {side} gaits, {config.horizon} time points",
+    )  # fmt: skip
+    figures.plot_walks(
+        arrays["walk_path"], arrays["targets"], arrays["actual"], side, out / "walks.png"
+    )
+    figures.hexapod_gaits_video(arrays["qpos"], out / "gaits.gif")
+    curves = {"predicted min spacing": [], "predictor train MSE": []}
+    for h in history:
+        curves["predicted min spacing"] += h["proposer_min_spacing"]
+        curves["predictor train MSE"] += h["predictor_train_mse"]
+    viz.plot_curves(curves, out / "training_curves.png", xlabel="proposer chunks / epochs")
+    return values
+
+
+def physics_steps(config: HexapodConfig, history: list[dict]) -> int:
+    """The physics steps the run's training used: every recorded playout's time points (random,
+    proposer and walk playouts), every cycle's true grid check, and the MJX dynamics'
+    differentiable rollouts (a time point is ``N_SUBSTEPS`` steps)."""
+    time_point = C.N_SUBSTEPS
+    playouts = history[-1]["dataset_size"] * config.playout_length * time_point
+    checks = len(history) * config.grid_side**2 * config.horizon * time_point
+    proposer = sum(h.get("proposer_physics_steps", 0) for h in history)
+    return int(playouts + checks + proposer)
