@@ -36,7 +36,7 @@ from mjx_affordance import platform  # noqa: E402
 platform.configure()
 
 from mjx_affordance import checkpoint, rundir  # noqa: E402
-from mjx_affordance.algorithm import runs
+from mjx_affordance.algorithm import runs  # noqa: E402
 
 _TIMINGS = ("compile_s", "collect_s", "predictor_s", "proposer_s", "agreement_s")
 

@@ -13,14 +13,14 @@ For each robot, on the default JAX device:
 - ``collect_10k`` (hexapod, ``--full-collection``): the paper's 10 000 random playouts MEASURED,
   at the best batch of the ``collect`` rows (split evenly: ceil(10 000 / B) calls of
   ceil(10 000 / calls) worlds; compiled apart).
-- ``predictor_epoch``: one epoch of the predictor (hexapod:
-  ``hexapod_learner.make_predictor_epoch``, recurrent NLL over L-step unrolls; reacher:
-  ``reacher_learner.make_predictor_epoch``) over a synthetic dataset of each of ``--dataset-sizes`` N rows
+- ``predictor_epoch``: one epoch of the predictor (hexapod: its ``learner.make_predictor_epoch``,
+  recurrent NLL over L-step unrolls; reacher: its ``learner.make_predictor_epoch``) over a
+  synthetic dataset of each of ``--dataset-sizes`` N rows
   (random values of the real shapes; the cost does not depend on them), the config's batch, no
   held-out rows. Rate: playouts (samples) per s.
-- ``proposer_step``: ``--proposer-steps`` steps of the proposer (hexapod:
-  ``hexapod_learner.make_proposer_steps``, G gaits imagined over ``horizon`` time points from one
-  start; reacher: ``reacher_learner.make_proposer_steps``, ``proposer_batch`` images x G grid points).
+- ``proposer_step``: ``--proposer-steps`` steps of the proposer (hexapod: its
+  ``learner.make_proposer_steps``, G gaits imagined over ``horizon`` time points from one start;
+  reacher: its ``learner.make_proposer_steps``, ``proposer_batch`` images x G grid points).
   Time per step.
 
 Compile time (AOT ``.lower().compile()``, or the simulators' own ``compile_seconds``) is reported

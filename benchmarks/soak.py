@@ -26,8 +26,8 @@ platform.configure()
 import jax  # noqa: E402
 
 from mjx_affordance import configs  # noqa: E402
-from mjx_affordance.algorithm import evaluate as evaluation
-from mjx_affordance.algorithm import runs
+from mjx_affordance.algorithm import evaluate as evaluation  # noqa: E402
+from mjx_affordance.algorithm import runs  # noqa: E402
 
 
 def rss_mib() -> float:

@@ -516,10 +516,8 @@ def bench_ours_reacher(args, record) -> None:
     import jax
 
     from mjx_affordance.robots.reacher import constants as RC
-    from mjx_affordance.robots.reacher import env as reacher
 
     batch = args.mjx_reacher_batch or _default_batch(81, 8192)
-    model = reacher.make_model()
     scene_key, action_key = jax.random.split(jax.random.key(args.seed))
     for impl, sim in (
         ("mjx", reacher_sim.Simulator("mjx", batch)),

@@ -48,13 +48,13 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 from mjx_affordance.envs import hexapod  # noqa: E402
 
-from mjx_affordance import grid
-from mjx_affordance.algorithm import runs
-from mjx_affordance.robots.hexapod import control as hexapod_control
-from mjx_affordance.robots.hexapod import dynamics as hexapod_dynamics
-from mjx_affordance.robots.hexapod import learner as hexapod_learner
-from mjx_affordance.robots.hexapod import networks as hexapod_networks
-from mjx_affordance.robots.hexapod import sim as hexapod_sim
+from mjx_affordance import grid  # noqa: E402
+from mjx_affordance.algorithm import runs  # noqa: E402
+from mjx_affordance.robots.hexapod import control as hexapod_control  # noqa: E402
+from mjx_affordance.robots.hexapod import dynamics as hexapod_dynamics  # noqa: E402
+from mjx_affordance.robots.hexapod import learner as hexapod_learner  # noqa: E402
+from mjx_affordance.robots.hexapod import networks as hexapod_networks  # noqa: E402
+from mjx_affordance.robots.hexapod import sim as hexapod_sim  # noqa: E402
 
 COLUMNS = ("dist", "err_left", "err_1", "err_exec", "step_true", "step_pred", "outside_true",
            "outside_pred", "edge")  # fmt: skip

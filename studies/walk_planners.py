@@ -31,10 +31,10 @@ platform.configure()
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from mjx_affordance.algorithm import runs
-from mjx_affordance.robots.hexapod import control as hexapod_control
-from mjx_affordance.robots.hexapod import sim as hexapod_sim
-from mjx_affordance.robots.hexapod import walk as hexapod_walk
+from mjx_affordance.algorithm import runs  # noqa: E402
+from mjx_affordance.robots.hexapod import control as hexapod_control  # noqa: E402
+from mjx_affordance.robots.hexapod import sim as hexapod_sim  # noqa: E402
+from mjx_affordance.robots.hexapod import walk as hexapod_walk  # noqa: E402
 
 MODES = (
     ("continue", {}),

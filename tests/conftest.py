@@ -30,23 +30,31 @@ def reacher_model():
 
 # Under pytest-xdist (`--dist loadgroup --no-loadscope-reorder`, pyproject): a test file's tests
 # stay on one worker, so that its module fixtures compile once, while each notebook is a unit of
-# its own. The long units go first, in this order (the rest follow in file order): the pipelines
+# its own. The long units go first, in this order (the rest follow in file order): the stages
 # compile the tiny presets' programs that the notebooks then load from the compilation cache.
 _FIRST = (
-    "test_pipeline", "test_hexapod_pipeline", "01_reacher", "02_hexapod", "03_learned_vs_true",
-    "test_rollouts", "04_rl_on_affordances", "test_rl", "test_sharding", "test_reliability",
+    "robots/reacher/test_stages", "robots/hexapod/test_stages", "01_reacher", "02_hexapod",
+    "03_learned_vs_true", "robots/test_dynamics", "04_rl_on_affordances", "rl/test_rl",
+    "algorithm/test_train_dynamics", "test_sharding", "algorithm/test_reliability",
+    "test_contract",
 )  # fmt: skip
+_TESTS = pathlib.Path(__file__).parent
+
+
+def _unit(item) -> str:
+    """A test file's path under tests/ without its suffix, or a notebook's name."""
+    if item.path.stem == "test_notebooks":
+        return item.callspec.params["name"].removesuffix(".ipynb")
+    return item.path.relative_to(_TESTS).with_suffix("").as_posix()
 
 
 def _rank(item) -> int:
-    name = item.path.stem
-    if name == "test_notebooks":
-        name = item.callspec.params["name"].removesuffix(".ipynb")
-    return _FIRST.index(name) if name in _FIRST else len(_FIRST)
+    unit = _unit(item)
+    return _FIRST.index(unit) if unit in _FIRST else len(_FIRST)
 
 
 def pytest_collection_modifyitems(items):
     for item in items:
         if item.path.stem != "test_notebooks":
-            item.add_marker(pytest.mark.xdist_group(item.path.stem))
+            item.add_marker(pytest.mark.xdist_group(_unit(item)))
     items.sort(key=_rank)  # stable: file order within a rank

@@ -23,7 +23,8 @@ NOTEBOOKS = pathlib.Path(__file__).resolve().parents[1] / "notebooks"
 def test_notebook_executes(name, tmp_path, monkeypatch):
     monkeypatch.setenv("MJX_AFFORDANCE_NOTEBOOK_PRESET", "tiny")
     monkeypatch.setenv("MJX_AFFORDANCE_NOTEBOOK_OUT", str(tmp_path / "run"))
-    # The kernel reuses the programs tests/test_pipeline.py compiled for the same tiny preset.
+    # The kernel reuses the programs that tests/robots/reacher/test_stages.py compiled for the
+    # same tiny preset.
     monkeypatch.setenv("MJX_AFFORDANCE_CACHE", jax.config.jax_compilation_cache_dir)
     notebook = nbformat.read(NOTEBOOKS / name, as_version=4)
     NotebookClient(notebook, timeout=900, kernel_name="python3", resources={

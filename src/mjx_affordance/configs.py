@@ -128,14 +128,3 @@ def parse_overrides(items: tuple[str, ...], config_class) -> dict:
     for outer, fields in inner.items():
         out[outer] = dataclasses.replace(defaults[outer], **fields)
     return out
-
-
-def config_from_json(text: str):
-    """A run's config, of whichever registered robot its ``robot`` field names, from its JSON."""
-    from mjx_affordance import registry
-
-    fields = json.loads(text)
-    robot = fields.get("robot") if isinstance(fields, dict) else None
-    if not isinstance(robot, str) or robot not in registry.names():
-        raise ValueError(f"config is for unknown robot {robot!r}; allowed: {registry.names()}")
-    return from_json(registry.get(robot).config_class, robot, text)

@@ -94,7 +94,8 @@ def step_force_limited(model: mjx.Model, data: mjx.Data) -> mjx.Data:
     saturated servo then acts as if its joint were heavier by ``timestep * kv``, and MJX drifts
     away from C MuJoCo (and from the physics) whenever servos saturate. This step runs
     ``mjx.forward``, zeroes the velocity gains of the clamped actuators and integrates with
-    ``mjx.implicit``, which reproduces C MuJoCo's rule (checked in tests/test_hexapod.py).
+    ``mjx.implicit``, which reproduces C MuJoCo's rule (checked in
+    tests/robots/hexapod/test_env.py).
 
     Raises:
       ValueError: the model does not use the implicitfast integrator.

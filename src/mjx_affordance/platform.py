@@ -4,7 +4,9 @@ Entry points (the CLI, benchmarks, tests and notebooks) call :func:`configure` f
 modules never change process state on import.
 """
 
+import contextlib
 import importlib.metadata
+import io
 import os
 import sys
 import warnings
@@ -61,12 +63,22 @@ def configure(*, compilation_cache: str | None = None) -> None:
                 stacklevel=2,
             )
         os.environ["XLA_FLAGS"] = (flags + " " + CPU_XLA_FLAG).strip()
+    _quiet_mjx_import()
     if compilation_cache is not None:
         import jax
 
         jax.config.update("jax_compilation_cache_dir", compilation_cache)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
+
+
+def _quiet_mjx_import() -> None:
+    """Imports MJX with its stdout muted: mujoco-mjx 3.17 prints "Failed to import warp" on every
+    import where the optional MuJoCo Warp backend is not installed (this package never uses it)."""
+    if "mujoco.mjx" in sys.modules:
+        return
+    with contextlib.redirect_stdout(io.StringIO()):
+        import mujoco.mjx  # noqa: F401
 
 
 def versions(names: tuple[str, ...] = RECORDED_PACKAGES) -> dict[str, str]:

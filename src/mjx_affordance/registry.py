@@ -7,6 +7,7 @@ from a script that registered it, or ``algorithm.train(config, out)``.
 """
 
 import importlib
+import json
 
 from mjx_affordance import types
 
@@ -45,6 +46,18 @@ def get(name: str) -> types.Robot:
 def config(robot: str, preset: str = "paper", **overrides) -> types.Config:
     """A validated preset of ``robot`` with field overrides (``types.Robot.config``)."""
     return get(robot).config(preset, **overrides)
+
+
+def config_from_json(text: str) -> types.Config:
+    """A run's config, of whichever registered robot its ``robot`` field names, from its JSON
+    (validated; ValueError naming an unknown robot or field)."""
+    from mjx_affordance import configs
+
+    fields = json.loads(text)
+    robot = fields.get("robot") if isinstance(fields, dict) else None
+    if not isinstance(robot, str) or robot not in names():
+        raise ValueError(f"config is for unknown robot {robot!r}; allowed: {names()}")
+    return configs.from_json(get(robot).config_class, robot, text)
 
 
 def robot_of(config: types.Config) -> types.Robot:

@@ -13,7 +13,7 @@ from typing import NamedTuple
 
 import jax
 
-from mjx_affordance import checkpoint, configs, registry, rundir, sharding, types
+from mjx_affordance import checkpoint, registry, rundir, sharding, types
 from mjx_affordance.algorithm import loop
 
 EXPORT_NAME = "export.json"
@@ -64,7 +64,7 @@ def load_checkpoint(out: pathlib.Path) -> Loaded:
     config_path = out / checkpoint.CONFIG_NAME
     rundir.check_trained(out)
     try:
-        config = configs.config_from_json(config_path.read_text())
+        config = registry.config_from_json(config_path.read_text())
     except (ValueError, TypeError) as err:
         raise ValueError(f"{config_path}: {err}") from None
     stages = make_stages(config, sharding.make_mesh(jax.local_devices()[:1]))

@@ -6,12 +6,16 @@ and reports progress around compiled programs).
 Both stop at the first non-finite number, naming the stage, epoch or step.
 """
 
+import collections
+import dataclasses
+import time
 from collections.abc import Callable, Sequence
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mjx_affordance import sharding
 from mjx_affordance.algorithm import loop
 
 PROPOSER_CHUNK = 100  # proposer steps per compiled call (one progress update each)
@@ -20,6 +24,36 @@ PROPOSER_CHUNK = 100  # proposer steps per compiled call (one progress update ea
 def chunk_size(proposer_steps: int) -> int:
     """Proposer steps per compiled call: ``PROPOSER_CHUNK``, or all of a stage's fewer steps."""
     return max(1, min(PROPOSER_CHUNK, proposer_steps))
+
+
+# The programs of the last few configs compiled in this process: a resumed run, or another seed
+# of the same config, reuses them (tracing an MJX gradient program takes tens of seconds).
+_PROGRAMS: collections.OrderedDict = collections.OrderedDict()
+_KEEP_PROGRAMS = 4
+
+
+def compile_programs(config, mesh, jobs: list[tuple[str, Callable, tuple]]) -> tuple[dict, dict]:
+    """``jax.jit(fn).lower(*args).compile()`` of every job (name, fn, args) for ``mesh``'s
+    shardings; returns ({name: compiled}, {name: seconds}).
+
+    The programs of a config (the seed aside: no program depends on it) and mesh are kept for
+    the process's next request of the same ones, which then takes no time.
+    """
+    devices = tuple(d.id for d in mesh.devices.flat) if mesh is not None else ()
+    key = (dataclasses.replace(config, seed=0), devices)
+    if key in _PROGRAMS:
+        _PROGRAMS.move_to_end(key)
+        return _PROGRAMS[key][0], {name: 0.0 for name in _PROGRAMS[key][0]}
+    compiled, seconds = {}, {}
+    for name, fn, args in jobs:
+        start = time.perf_counter()
+        with sharding.use(mesh):  # constrain_batch in the programs splits their rows
+            compiled[name] = jax.jit(fn).lower(*args).compile()
+        seconds[name] = time.perf_counter() - start
+    _PROGRAMS[key] = (compiled, seconds)
+    while len(_PROGRAMS) > _KEEP_PROGRAMS:
+        _PROGRAMS.popitem(last=False)
+    return compiled, seconds
 
 
 def train_predictor(
@@ -78,8 +112,8 @@ def train_proposer(
         c gets ``fold_in(key, c)``.
       names: the metrics logged, as ``proposer_<name>``: the chunk's mean, one per chunk.
       shown: the metric shown in the progress bar.
-      unchecked: metrics that may be non-finite (a skipped update's gradient norm); the others
-        stop the run at their first non-finite value.
+      unchecked: metrics that may be non-finite (a skipped update's gradient norm), logged as the
+        mean of their finite values; the others stop the run at their first non-finite value.
 
     Returns:
       (the last carry, {f"proposer_{name}": [per chunk]}).
@@ -91,7 +125,10 @@ def train_proposer(
         checked = [name for name in names if name not in unchecked]
         loop.raise_if_steps_not_finite(metrics, checked, stage, c, size)
         for name in names:
-            log[name].append(float(np.mean(metrics[name])))
+            values = np.asarray(metrics[name], np.float64).reshape(-1)
+            if name in unchecked:  # the mean of the finite ones (None if none was)
+                values = values[np.isfinite(values)]
+            log[name].append(float(np.mean(values)) if values.size else None)
         progress.set_postfix(stage="proposer", step=(c + 1) * size,
                              **{shown: f"{log[shown][-1]:.4f}"})  # fmt: skip
     return carry, {f"proposer_{name}": values for name, values in log.items()}

@@ -29,7 +29,7 @@ ACTION_SPACES = ("raw", "affordance")
 class RLConfig:
     """PPO on a goal-reaching task, raw against affordance actions (every field static)."""
 
-    robot: str = "reacher"
+    robot: str = ""  # a registered robot (rl_config sets it; registry.names())
     seed: int = 0  # the task bank's seed; PPO seeds are seed, seed + 1, ...
     num_seeds: int = 3
     action_spaces: tuple[str, ...] = ("raw", "affordance")

@@ -28,8 +28,6 @@ two small MLPs) is far too small to gain from splitting. The grid's true outcome
 worlds) are split only where the device count divides G, else replicated (sim.py).
 """
 
-import time
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -178,13 +176,8 @@ class HexapodStages(types.Stages):
             ),  # fmt: skip
             "imagine_grid": (imagine, (params, start)),
         }
-        seconds = {}
-        self.compiled = {}
-        for name, (fn, args) in jobs.items():
-            begin = time.perf_counter()
-            with sharding.use(self.mesh):  # constrain_batch in the epoch splits its playouts
-                self.compiled[name] = jax.jit(fn).lower(*args).compile()
-            seconds[name] = time.perf_counter() - begin
+        jobs = [(name, fn, args) for name, (fn, args) in jobs.items()]
+        self.compiled, seconds = steps.compile_programs(config, self.mesh, jobs)
         return seconds
 
     def lazy_compile_seconds(self) -> dict:

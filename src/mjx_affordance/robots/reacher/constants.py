@@ -12,7 +12,8 @@ FIRST_PIVOT = (0.0, 0.0, 1.0)
 
 # One action: absolute target angles held for 200 pybullet steps of 1/240 s.
 ACTION_DURATION = 200.0 / 240.0  # s
-SIM_DT = 1.0 / 120.0  # s; the MJCF's timestep (tests/test_reacher.py compares with dt / 4)
+# s; the MJCF's timestep (tests/robots/reacher/test_env.py compares it with dt / 4)
+SIM_DT = 1.0 / 120.0
 N_SUBSTEPS = round(ACTION_DURATION / SIM_DT)  # 100
 
 # Servos: position actuators in arm.xml (omega 20 rad/s, critically damped, gains scaled per

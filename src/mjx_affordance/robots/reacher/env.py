@@ -23,7 +23,8 @@ from mjx_affordance import physics
 from mjx_affordance.robots.reacher import constants as C
 
 # Body ids in arm.xml: 0 world, 1 base, 2..9 segment1..segment8; the ends of segment1..7 are the
-# origins of segment2..8, the end of segment8 is the `tip` site (checked in tests/test_reacher.py).
+# origins of segment2..8, the end of segment8 is the `tip` site (checked in
+# tests/robots/reacher/test_env.py).
 _SEGMENT_END_BODIES = np.arange(3, 10)
 _TIP_SITE = 0
 

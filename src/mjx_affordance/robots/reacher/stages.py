@@ -17,8 +17,6 @@ devices; parameters, optimizer states and the dataset are replicated, so every g
 all-reduce. The three batch sizes must divide by the device count (checked before compiling).
 """
 
-import time
-
 import jax
 import jax.numpy as jnp
 import optax
@@ -151,12 +149,7 @@ class ReacherStages(types.Stages):
              (params["proposer"], state["proposer_opt"], params["predictor"],
               self.proposer_data, key)),
         ]  # fmt: skip
-        self.compiled, seconds = {}, {}
-        for name, fn, args in jobs:
-            start = time.perf_counter()
-            with sharding.use(mesh):  # constrain_batch in the epoch and the steps splits rows
-                self.compiled[name] = jax.jit(fn).lower(*args).compile()
-            seconds[name] = time.perf_counter() - start
+        self.compiled, seconds = steps.compile_programs(config, mesh, jobs)
         return seconds
 
     def lazy_compile_seconds(self) -> dict:

@@ -256,7 +256,7 @@ def test_walk_playouts_are_the_controllers_own_walks(full_run):
 
 def _benchmark(name: str):
     """A script of studies/ as a module."""
-    path = pathlib.Path(__file__).parents[1] / "studies" / f"{name}.py"
+    path = pathlib.Path(__file__).parents[3] / "studies" / f"{name}.py"
     spec = importlib.util.spec_from_file_location(f"studies_{name}", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from brax.training import acting
 
-from mjx_affordance import cli, platform, rl
+from mjx_affordance import cli, platform, registry, rl
 from mjx_affordance.rl import envs as rl_envs
 from mjx_affordance.rl import results as rl_results
 from mjx_affordance.robots.hexapod import constants as HC
@@ -71,8 +71,8 @@ def test_config_checks_brax_batch_rule_and_presets():
         rl.rl_config("hexapod", "huge")
     with pytest.raises(ValueError, match="unknown RLConfig fields"):
         rl.rl_config("hexapod", "tiny", nope=1)
-    for robot in rl.ROBOTS:
-        for preset in rl.RL_PRESETS[robot]:
+    for robot in registry.names():
+        for preset in registry.get(robot).rl().PRESETS:
             config = rl.rl_config(robot, preset)
             assert config.robot == robot
     assert rl.rl_config("hexapod").physics_steps_per_env_step == HC.N_SUBSTEPS == 200
@@ -143,7 +143,7 @@ def test_hexapod_env_with_velocity_states(hexapod_setup):
 
 
 def test_hexapod_predicted_grid_carries_the_raw_sigma(hexapod_setup):
-    # The observed grid imagines from the raw sigma the run's walk_sigma says (hexapod_control.py): with
+    # The observed grid imagines from the raw sigma the run's walk_sigma says (control.py): with
     # "carry", one predictor step per time point from the true state and the executed action.
     _, proposer, task, _ = hexapod_setup
     assert proposer.sigma == "carry"  # the tiny preset's walk_sigma

@@ -1,6 +1,6 @@
 """Reliability: SIGKILL and resume, config validation, bad checkpoints, NaN stops, bad inputs,
-determinism (tiny reacher preset; see tests/test_pipeline.py for the basic resume and run-dir
-protection tests, not repeated here)."""
+determinism (tiny reacher preset; tests/robots/reacher/test_stages.py has the basic resume and
+run-dir protection tests, not repeated here)."""
 
 import copy
 import dataclasses
@@ -23,7 +23,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from mujoco import mjx
 
-from mjx_affordance import checkpoint, configs, physics, registry
+from mjx_affordance import checkpoint, physics, registry
 from mjx_affordance.algorithm import loop, runs
 from mjx_affordance.robots.hexapod import env as hexapod
 from mjx_affordance.robots.hexapod import stages as hexapod_stages
@@ -330,7 +330,7 @@ def test_unknown_robots_in_json_are_rejected(robot):
         return
     fields = json.loads(TINY.to_json())
     with pytest.raises(ValueError, match="robot"):
-        configs.config_from_json(json.dumps({**fields, "robot": robot}))
+        registry.config_from_json(json.dumps({**fields, "robot": robot}))
 
 
 @settings(max_examples=50, deadline=None)
@@ -339,9 +339,9 @@ def test_bad_values_and_unknown_fields_in_json_are_rejected(case):
     robot, name, low, value = case
     fields = json.loads(_MAKERS[robot]("tiny").to_json())
     with pytest.raises(ValueError, match=f"{name} must be an integer >= {low}"):
-        configs.config_from_json(json.dumps({**fields, name: value}))
+        registry.config_from_json(json.dumps({**fields, name: value}))
     with pytest.raises(ValueError, match="unknown .*Config fields: \\['colour'\\]"):
-        configs.config_from_json(json.dumps({**fields, "colour": value}))
+        registry.config_from_json(json.dumps({**fields, "colour": value}))
 
 
 def test_bad_config_fails_before_anything_is_built(tmp_path, monkeypatch):

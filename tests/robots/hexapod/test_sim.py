@@ -1,4 +1,4 @@
-"""The hexapod simulator: shapes, relativity, parity with hexapod.rollout, closed loop, grid, figures.
+"""The hexapod simulator: shapes, relativity, parity with env.rollout, closed loop, grid, figures.
 
 One simulator (tiny preset, batch = G = 9 worlds) serves every test, so its one physics program
 (one time point for 9 worlds) is compiled once; hexapod.rollout adds one more (one world).

@@ -1,5 +1,6 @@
-"""Tests of the robots' dynamics.py (their grid rollouts): gradients through MJX against finite differences, the three modes'
-forward values and gradients, one trace per mode, and the segment / truncate options.
+"""The robots' dynamics.py (their grid rollouts): gradients through MJX against finite
+differences, the three modes' forward values and gradients, one trace per mode, and the segment /
+truncate options.
 
 Everything runs in float64 (the gradient options' ``float64``) on smooth contact-free copies of
 the robots (``mjDSBL_CONTACT``: collision code left out, which also shortens the compiles; the
@@ -364,8 +365,9 @@ def _toy_step(weights):
 def _toy_walk(options, weights, proposer, model, horizon=3):
     rng = np.random.default_rng(6)
     qpos0 = jnp.asarray(rng.normal(size=25) * 0.1)
-    physics = hexapod_dynamics.DifferentiablePhysics(None, None, _Data(qpos0), hexapod.sensors(_Data(qpos0)),
-                                      N_SUBSTEPS, 0.01, None)  # fmt: skip
+    physics = hexapod_dynamics.DifferentiablePhysics(
+        None, None, _Data(qpos0), hexapod.sensors(_Data(qpos0)), N_SUBSTEPS, 0.01, None
+    )
     start = hexapod.relative_sensors(physics.start_state, physics.start_state)
     params = {"proposer": proposer}
     _, states = hexapod_dynamics._true_walk(model, params, start, model.grid[0], horizon, physics,
