@@ -15,11 +15,19 @@ pytestmark = pytest.mark.usefixtures("strict_numerics")
 SIDE = 5
 _AFFINE_A = np.array([[1.3, 0.4], [-0.5, 0.9]])  # det = 1.17 + 0.2 = 1.37: invertible, skewed
 _AFFINE_B = np.array([0.2, -1.0])
+# n = 1: a polyline in the plane; n = 3: a cube of 3**3 = 27 cells (few compiled shapes: every n = 1
+# and n = 3 map below runs on these sides and on 32 targets).
+SIDE_1D = 6
+SIDE_3D = 4
+_AFFINE_A3 = np.array([[1.2, 0.3, -0.2], [0.1, 0.9, 0.4], [-0.3, 0.2, 1.1]])  # det 1.25: skewed
+_AFFINE_B3 = np.array([0.1, -0.4, 0.3])
+_PROJECT = np.array([[1.0, 0.3, -0.5], [0.2, 0.8, 0.6]])  # [2, 3]: n = 3 onto D = 2, rank 2
 
 
-@functools.partial(jax.jit, static_argnums=2)
-def _inverse_many(outcomes, targets, side):
-    return jax.vmap(grid.omega_for_target, in_axes=(None, 0, None))(outcomes, targets, side)
+@functools.partial(jax.jit, static_argnums=(2, 3))
+def _inverse_many(outcomes, targets, side, dims=2):
+    invert = lambda target: grid.omega_for_target(outcomes, target, side, dims=dims)
+    return jax.vmap(invert)(targets)
 
 
 @functools.partial(jax.jit, static_argnums=2)
@@ -27,7 +35,7 @@ def _forward_many(outcomes, omegas, side):
     return jax.vmap(grid.bilinear_outcome, in_axes=(None, 0, None))(outcomes, omegas, side)
 
 
-_fold_fraction = jax.jit(grid.fold_fraction, static_argnums=1)
+_fold_fraction = jax.jit(grid.fold_fraction, static_argnums=(1, 2))
 
 
 def _affine(omega: np.ndarray) -> np.ndarray:
@@ -40,8 +48,33 @@ def _warp(omega: np.ndarray) -> np.ndarray:
     return np.stack([x + 0.3 * np.sin(2 * y), y + 0.2 * x**2], axis=-1)
 
 
-def _random_omegas(n: int, seed: int = 0) -> np.ndarray:
-    return np.random.default_rng(seed).uniform(-1, 1, (n, 2)).astype(np.float32)
+def _random_omegas(n: int, seed: int = 0, dims: int = 2) -> np.ndarray:
+    return np.random.default_rng(seed).uniform(-1, 1, (n, dims)).astype(np.float32)
+
+
+def _curve(omega: np.ndarray) -> np.ndarray:
+    """A smooth injective curve in the plane (n = 1, D = 2): an arc of 229 degrees, widening."""
+    w = omega[:, 0]
+    return np.stack([np.cos(2 * w), np.sin(2 * w) + 0.3 * w], axis=-1)
+
+
+def _affine3(omega: np.ndarray) -> np.ndarray:
+    return omega @ _AFFINE_A3.T + _AFFINE_B3[None]
+
+
+def _warp3(omega: np.ndarray) -> np.ndarray:
+    """A smooth nonlinear map of the cube that keeps the grid unfolded: J - I has Frobenius norm
+    sqrt(0.5**2 + 0.4**2 + 0.4**2) < 1, so the map is injective, and det J = 1 + 0.08 xz cos 2y."""
+    x, y, z = omega[:, 0], omega[:, 1], omega[:, 2]
+    return np.stack([x + 0.25 * np.sin(2 * y), y + 0.2 * z**2, z + 0.2 * x**2], axis=-1)
+
+
+def _nearest_on_polyline(vertices: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """[k, D] polyline, [T, D] targets -> [T] float64 distance to the nearest polyline point."""
+    start, along = vertices[:-1], vertices[1:] - vertices[:-1]  # [k-1, D]
+    t = np.einsum("tsd,sd->ts", targets[:, None] - start[None], along) / np.sum(along**2, -1)
+    points = start[None] + np.clip(t, 0, 1)[..., None] * along[None]  # [T, k-1, D]
+    return np.min(np.linalg.norm(points - targets[:, None], axis=-1), axis=1)
 
 
 def test_control_grid_values_and_order():
@@ -168,3 +201,165 @@ def test_fold_fraction():
     # untouched, so 1 of 4 cells is folded.
     swapped = np.asarray(grid.make_control_grid(3))[[1, 0, 2, 3, 4, 5, 6, 7, 8]]
     assert float(_fold_fraction(jnp.asarray(swapped), 3)) == 0.25
+
+
+def test_control_grid_and_neighbours_1d_3d():
+    np.testing.assert_array_equal(grid.make_control_grid(3, dims=1), [[-1.0], [0.0], [1.0]])
+    np.testing.assert_array_equal(grid.neighbour_pairs(3, 1), [[0, 1], [1, 2]])
+    # k = 2, n = 3: flat p = x + 2 y + 4 z; steps along x (+1), then y (+2), then z (+4).
+    along_x, along_y, along_z = (
+        [[0, 1], [2, 3], [4, 5], [6, 7]],
+        [[0, 2], [1, 3], [4, 6], [5, 7]],
+        [[0, 4], [1, 5], [2, 6], [3, 7]],
+    )
+    np.testing.assert_array_equal(grid.neighbour_pairs(2, 3), along_x + along_y + along_z)
+
+
+def test_grid_cells_1d_3d():
+    np.testing.assert_array_equal(grid.grid_cells(3, 1), [[0, 1], [1, 2]])
+    np.testing.assert_array_equal(grid.grid_cells(3), grid.grid_cells(3, 2))  # dims defaults to 2
+    cells = grid.grid_cells(3, 3)  # k = 3: p = x + 3 y + 9 z; the cell order is x fastest
+    assert cells.shape == (8, 8)
+    # Gray-code corners of cell (0, 0, 0): 000, 100, 110, 010, then 011, 111, 101, 001 (xyz).
+    np.testing.assert_array_equal(cells[0], [0, 1, 4, 3, 12, 13, 10, 9])
+    np.testing.assert_array_equal(cells[1], cells[0] + 1)  # cell (1, 0, 0)
+    np.testing.assert_array_equal(cells[2], cells[0] + 3)  # cell (0, 1, 0)
+    np.testing.assert_array_equal(cells[7], cells[0] + 13)  # cell (1, 1, 1)
+    offsets = grid.cell_corner_offsets(3)
+    corners = np.asarray(grid.make_control_grid(3, 3))[cells]  # [8 cells, 8 corners, 3]
+    np.testing.assert_array_equal(corners - corners[:, :1], np.broadcast_to(offsets, (8, 8, 3)))
+    # Consecutive corners (cyclically) share an edge: their offsets differ along one axis.
+    assert np.all(np.abs(offsets - np.roll(offsets, -1, axis=0)).sum(axis=-1) == 1)
+
+
+def test_forward_1d_3d_hits_nodes_and_is_exact_for_affine_maps():
+    for side, dims, smooth, affine in (
+        (SIDE_1D, 1, _curve, lambda w: w @ [[0.7, -1.2]] + 0.5),
+        (SIDE_3D, 3, _warp3, _affine3),
+    ):
+        g = np.asarray(grid.make_control_grid(side, dims))
+        outcomes = jnp.asarray(smooth(g), jnp.float32)
+        np.testing.assert_allclose(
+            _forward_many(outcomes, jnp.asarray(g), side), outcomes, atol=1e-6
+        )
+        # Multilinear interpolation reproduces affine maps everywhere, and clamps outside the cube.
+        omegas = _random_omegas(32, seed=4, dims=dims) * 1.2  # some coordinates beyond +-1
+        interpolated = _forward_many(jnp.asarray(affine(g), jnp.float32), jnp.asarray(omegas), side)
+        np.testing.assert_allclose(interpolated, affine(np.clip(omegas, -1, 1)), atol=1e-5)
+
+
+def test_inverse_1d_round_trip_and_nearest_point():
+    g = np.asarray(grid.make_control_grid(SIDE_1D, 1))
+    outcomes = jnp.asarray(_curve(g), jnp.float32)
+    omegas = jnp.asarray(_random_omegas(32, seed=5, dims=1))
+    targets = _forward_many(outcomes, omegas, SIDE_1D)  # points on the polyline
+    recovered = _inverse_many(outcomes, targets, SIDE_1D, 1)
+    np.testing.assert_allclose(recovered, omegas, atol=1e-5)  # the curve does not cross itself
+    # Off the polyline: the reached point is the nearest point of the polyline (closed form, f64).
+    outside = np.random.default_rng(6).uniform(-2, 2, (32, 2)).astype(np.float32)
+    reached = _forward_many(
+        outcomes, _inverse_many(outcomes, jnp.asarray(outside), SIDE_1D, 1), SIDE_1D
+    )
+    distance = np.linalg.norm(np.asarray(reached, np.float64) - outside, axis=-1)
+    nearest = _nearest_on_polyline(np.asarray(outcomes, np.float64), outside.astype(np.float64))
+    np.testing.assert_allclose(distance, nearest, atol=1e-5)
+    assert np.mean(distance) > 0.3
+
+
+def test_inverse_3d_exact_on_affine_and_warped_grids():
+    g = np.asarray(grid.make_control_grid(SIDE_3D, 3))
+    omegas = _random_omegas(32, seed=7, dims=3)
+    affine = jnp.asarray(_affine3(g), jnp.float32)
+    recovered = _inverse_many(affine, jnp.asarray(_affine3(omegas), jnp.float32), SIDE_3D, 3)
+    np.testing.assert_allclose(recovered, omegas, atol=1e-5)
+    warped = jnp.asarray(_warp3(g), jnp.float32)
+    targets = _forward_many(warped, jnp.asarray(omegas), SIDE_3D)
+    recovered = _inverse_many(warped, targets, SIDE_3D, 3)
+    np.testing.assert_allclose(_forward_many(warped, recovered, SIDE_3D), targets, atol=1e-5)
+    np.testing.assert_allclose(recovered, omegas, atol=1e-5)  # the warp is injective
+
+
+def test_inverse_3d_outside_gives_nearest_surface_point():
+    g = np.asarray(grid.make_control_grid(SIDE_3D, 3))
+    outcomes = jnp.asarray(_affine3(g), jnp.float32)
+    targets = np.random.default_rng(8).uniform(-3, 3, (32, 3)).astype(np.float32)
+    reached = _forward_many(
+        outcomes, _inverse_many(outcomes, jnp.asarray(targets), SIDE_3D, 3), SIDE_3D
+    )
+    distance = np.linalg.norm(np.asarray(reached) - targets, axis=-1)
+    # Brute force: the affine image of a dense 81 x 81 sampling of each face of the cube, the
+    # parallelepiped's surface; inside targets (distance 0) are no farther than it either.
+    s, t = (m.reshape(-1) for m in np.meshgrid(np.linspace(-1, 1, 81), np.linspace(-1, 1, 81)))
+    faces = [
+        np.roll(np.stack([np.full_like(s, v), s, t], -1), j, axis=-1)
+        for j in range(3)
+        for v in (-1, 1)
+    ]
+    dense = _affine3(np.concatenate(faces))
+    nearest = np.min(np.linalg.norm(dense[None] - targets[:, None], axis=-1), axis=1)
+    assert np.all(distance <= nearest + 1e-5)
+    assert np.mean(distance) > 0.5  # most of these targets are really outside the grid
+
+
+def test_inverse_3d_least_squares_in_the_plane():
+    # n = 3 onto D = 2: many omegas per target; any one that reaches it (or the nearest point).
+    g = np.asarray(grid.make_control_grid(SIDE_3D, 3))
+    outcomes = jnp.asarray(g @ _PROJECT.T, jnp.float32)
+    targets = _forward_many(outcomes, jnp.asarray(_random_omegas(32, seed=9, dims=3)), SIDE_3D)
+    recovered = _inverse_many(outcomes, targets, SIDE_3D, 3)
+    np.testing.assert_allclose(_forward_many(outcomes, recovered, SIDE_3D), targets, atol=1e-5)
+    outside = np.random.default_rng(10).uniform(-3, 3, (32, 2)).astype(np.float32)
+    recovered = _inverse_many(outcomes, jnp.asarray(outside), SIDE_3D, 3)
+    distance = np.linalg.norm(
+        np.asarray(_forward_many(outcomes, recovered, SIDE_3D)) - outside, axis=-1
+    )
+    dense = np.asarray(grid.make_control_grid(21, 3), np.float64) @ _PROJECT.T  # holds the edges
+    nearest = np.min(np.linalg.norm(dense[None] - outside[:, None], axis=-1), axis=1)
+    assert np.all(distance <= nearest + 1e-5)
+    assert np.mean(distance) > 0.3
+
+
+def test_fold_fraction_1d():
+    # A straight polyline along x (k = 5) and a right-angle L turn are unfolded; D = 1 works too.
+    line = np.stack([np.arange(5.0), np.zeros(5)], axis=-1)
+    assert float(_fold_fraction(jnp.asarray(line), 5, 1)) == 0.0
+    l_turn = jnp.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]])  # s0 . s1 = 0: exactly 90 degrees
+    assert float(_fold_fraction(l_turn, 3, 1)) == 0.0
+    # Point 3 moved back to (1.5, 0.5): segments (1, 0), (1, 0), (-0.5, 0.5), (2.5, -0.5); the
+    # turns at vertices 2 (dot -0.5) and 3 (dot -1.5) go back: 2 of the 3 inner vertices.
+    folded = line.copy()
+    folded[3] = [1.5, 0.5]
+    np.testing.assert_allclose(_fold_fraction(jnp.asarray(folded), 5, 1), 2 / 3)
+    np.testing.assert_allclose(_fold_fraction(jnp.asarray(folded[:, :1]), 5, 1), 2 / 3)  # D = 1
+    repeated = line.copy()
+    repeated[1] = repeated[0]  # a zero-length first segment: vertex 1 has no direction
+    np.testing.assert_allclose(_fold_fraction(jnp.asarray(repeated), 5, 1), 1 / 3)
+
+
+def test_fold_fraction_3d():
+    g = np.asarray(grid.make_control_grid(SIDE_3D, 3))
+    assert float(_fold_fraction(jnp.asarray(_warp3(g), jnp.float32), SIDE_3D, 3)) == 0.0
+    # A mirror image is one consistent (negative) orientation: still unfolded.
+    mirrored = jnp.asarray(_affine3(g)[:, ::-1].copy(), jnp.float32)
+    assert float(_fold_fraction(mirrored, SIDE_3D, 3)) == 0.0
+    # 3 x 3 x 3 grid with points 0 = (-1, -1, -1) and 1 = (0, -1, -1) swapped. At corner p0 the
+    # Jacobian of cell 0 = [-1, 0]**3 has columns (-1, 0, 0), (-1, 1, 0), (-1, 0, 1), det -1, while
+    # its other corners keep det > 0: twisted. Cell 1 = [0, 1] x [-1, 0]**2 is stretched (its first
+    # corner moves to (-1, -1, -1)) but keeps det > 0 at all 8 corners. 1 of 8 cells is folded.
+    swapped = np.asarray(grid.make_control_grid(3, 3))[[1, 0, *range(2, 27)]]
+    assert float(_fold_fraction(jnp.asarray(swapped), 3, 3)) == 0.125
+
+
+def test_n_dim_shape_validation():
+    with pytest.raises(ValueError, match=r"omega must have shape \[n\].*\(4,\)"):
+        grid.bilinear_outcome(jnp.zeros((16, 2)), jnp.zeros(4), 2)
+    with pytest.raises(ValueError, match=r"side\*\*3 = 27.*\(9, 2\)"):
+        grid.multilinear_outcome(jnp.zeros((9, 2)), jnp.zeros(3), 3)  # n = 3 needs 27 rows
+    with pytest.raises(ValueError, match="dims must be one of"):
+        grid.omega_for_target(jnp.zeros((81, 2)), jnp.zeros(2), 3, dims=4)
+    with pytest.raises(ValueError, match=r"target must have shape \[D\].*\(3,\)"):
+        grid.omega_for_target(jnp.zeros((27, 2)), jnp.zeros(3), 3, dims=3)
+    with pytest.raises(ValueError, match=r"D in \(1, 2, 3\).*\(3, 4\)"):
+        grid.omega_for_target(jnp.zeros((3, 4)), jnp.zeros(4), 3, dims=1)
+    with pytest.raises(ValueError, match=r"orientation only in D = n.*\(27, 2\)"):
+        grid.fold_fraction(jnp.zeros((27, 2)), 3, 3)

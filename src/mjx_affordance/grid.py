@@ -4,20 +4,15 @@ A grid of side k in n dimensions has G = k**n points. Point p has the C-order mu
 (m_0, ..., m_{n-1}) (m_{n-1} varies fastest) and coordinate j = value[m_{n-1-j}], so in 2-D
 p = row * k + col with omega_x = value[col] and omega_y = value[row], as in the original notebooks
 (original-code.md section 1). The structure (neighbours, cells) is static numpy; values are jax.
+The omega <-> outcome maps and fold_fraction take n = 1, 2, 3; the cell-local multilinear map and
+its inverse (the candidates of omega_for_target) are in grid_inverse.py.
 """
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-# Gauss-Newton iterations of the inverse bilinear map. From the cell centre, 6 are exact to float32
-# round-off for the mildly warped cells of a trained outcome grid; affine cells need one.
-_INVERSE_ITERATIONS = 6
-# Tikhonov term on the 2x2 normal equations, relative to their trace: keeps degenerate (collapsed)
-# cells finite without moving the solution of well-conditioned ones.
-_RELATIVE_DAMPING = 1e-9
-# Smallest absolute value a normal-equation determinant or edge length may take (avoids 0 / 0).
-_TINY = 1e-30
+from mjx_affordance.grid_inverse import cell_candidates, cell_corner_offsets, cell_point
 
 
 def _validate(side: int, dims: int) -> None:
@@ -27,14 +22,35 @@ def _validate(side: int, dims: int) -> None:
         raise ValueError(f"dims must be an integer >= 1 (control dimensions); got {dims}")
 
 
-def _check_outcomes(outcomes: jax.Array, side: int, dims: tuple[int, ...] | None) -> None:
-    """Raises ValueError unless outcomes is [side**2, D] with D in dims (None: any D)."""
-    _validate(side, 2)
-    bad_dim = dims is not None and outcomes.shape[-1] not in dims
-    if outcomes.ndim != 2 or outcomes.shape[0] != side * side or bad_dim:
+# The control dimensions n of the omega <-> outcome maps and of fold_fraction.
+SUPPORTED_DIMS = (1, 2, 3)
+
+
+def _check_dims(dims: int) -> None:
+    if dims not in SUPPORTED_DIMS:
+        raise ValueError(f"dims must be one of {SUPPORTED_DIMS} (control dimensions); got {dims}")
+
+
+def _check_outcomes(
+    outcomes: jax.Array, side: int, dims: int, allowed: tuple[int, ...] | None, why: str = ""
+) -> None:
+    """Raises ValueError unless outcomes is [side**dims, D] with D in allowed (None: any D >= 1)."""
+    _validate(side, dims)
+    rows = side**dims
+    shaped = outcomes.ndim == 2 and outcomes.shape[0] == rows and outcomes.shape[1] >= 1
+    if not shaped or (allowed is not None and outcomes.shape[1] not in allowed):
+        d_text = "any D >= 1" if allowed is None else f"D in {allowed}"
         raise ValueError(
-            f"outcomes must have shape [side**2 = {side * side}, D] with D in {dims}; "
+            f"outcomes must have shape [side**{dims} = {rows}, D] with {d_text}{why}; "
             f"got {outcomes.shape}"
+        )
+
+
+def _check_vector(name: str, vector: jax.Array, sizes: tuple[int, ...], meaning: str) -> None:
+    """Raises ValueError unless vector is [m] with m in sizes."""
+    if vector.ndim != 1 or vector.shape[0] not in sizes:
+        raise ValueError(
+            f"{name} must have shape [{meaning}] with {meaning} in {sizes}; got {vector.shape}"
         )
 
 
@@ -92,145 +108,114 @@ def neighbour_pairs(side: int, dims: int = 2) -> np.ndarray:
     return np.concatenate(pairs, axis=0)
 
 
-def grid_cells(side: int) -> np.ndarray:
-    """Corner indices of each cell of a 2-D grid, counter-clockwise in omega space.
+def grid_cells(side: int, dims: int = 2) -> np.ndarray:
+    """Corner indices of each cell of an n-dim grid.
 
     Args:
       side: k, points per axis (>= 2).
+      dims: n, the control dimension (>= 1).
 
     Returns:
-      [(k-1)**2, 4] int corners (p00, p10, p11, p01), where pXY is offset X along omega_x and Y
-      along omega_y; cell c = row * (k-1) + col has p00 = row * k + col.
+      [(k-1)**n, 2**n] int corners. Cell c has the multi-index (c_0, ..., c_{n-1}),
+      c = sum_j c_j (k-1)**j, and first corner p = sum_j c_j k**j; corner i is p plus the offsets
+      grid_inverse.cell_corner_offsets(n)[i] (a Gray code). n = 1: (p, p+1); n = 2: (p00, p10,
+      p11, p01), counter-clockwise in omega space, pXY offset X along omega_x and Y along omega_y,
+      so cell c = row * (k-1) + col has p00 = row * k + col; n = 3: that square at offset 0 along
+      omega_2, then its mirror image (p011, p111, p101, p001) at offset 1.
     """
-    _validate(side, 2)
-    row, col = np.meshgrid(np.arange(side - 1), np.arange(side - 1), indexing="ij")
-    p00 = (row * side + col).reshape(-1)
-    return np.stack([p00, p00 + 1, p00 + side + 1, p00 + side], axis=-1)
+    _validate(side, dims)
+    cell = np.indices((side - 1,) * dims).reshape(dims, -1)  # cell[a] = c_{n-1-a}
+    first = sum(cell[dims - 1 - j] * side**j for j in range(dims))
+    offsets = cell_corner_offsets(dims) @ side ** np.arange(dims)
+    return first[:, None] + offsets[None]
 
 
-def _bilinear(corners: jax.Array, uv: jax.Array) -> jax.Array:
-    """corners [4, D] (p00, p10, p11, p01), uv [2] -> the bilinear point [D]."""
-    u, v = uv[0], uv[1]
-    return (
-        (1 - u) * (1 - v) * corners[0]
-        + u * (1 - v) * corners[1]
-        + u * v * corners[2]
-        + (1 - u) * v * corners[3]
-    )
-
-
-def bilinear_outcome(
+def multilinear_outcome(
     outcomes: jax.Array, omega: jax.Array, side: int, *, symmetric: bool = True
 ) -> jax.Array:
     """Interpolates the outcome grid of one state at an arbitrary control point.
 
+    Linear (n = 1), bilinear (n = 2) or trilinear (n = 3) in the cell containing omega; the grid
+    dimension n is omega's length.
+
     Args:
-      outcomes: [k*k, D] outcomes of the grid points, in make_control_grid order.
-      omega: [2] control point; coordinates outside the grid's range are clamped to it.
+      outcomes: [k**n, D] outcomes of the grid points, in make_control_grid order.
+      omega: [n] control point (n = 1, 2, 3); coordinates outside the grid's range are clamped.
       side: k, points per axis.
       symmetric: the grid's value convention (see make_control_grid).
 
     Returns:
-      [D] the bilinear interpolation of the cell containing omega.
+      [D] the multilinear interpolation of the cell containing omega.
+
+    Raises:
+      ValueError: if omega is not [n] with n in (1, 2, 3), or outcomes is not [k**n, D].
     """
-    _check_outcomes(outcomes, side, None)
+    _check_vector("omega", omega, SUPPORTED_DIMS, "n")
+    dims = omega.shape[0]
+    _check_outcomes(outcomes, side, dims, None)
     first, step = _axis_spec(side, symmetric)
-    position = jnp.clip((omega - first) / step, 0.0, side - 1.0)  # [2] fractional (col, row)
+    position = jnp.clip((omega - first) / step, 0.0, side - 1.0)  # [n] fractional multi-index
     cell = jnp.clip(jnp.floor(position), 0, side - 2).astype(jnp.int32)
-    uv = position - cell
-    corners = outcomes[jnp.asarray(grid_cells(side))[cell[1] * (side - 1) + cell[0]]]
-    return _bilinear(corners, uv)
+    u = position - cell
+    flat = cell[0]
+    for j in range(1, dims):
+        flat = cell[j] * (side - 1) ** j + flat
+    corners = outcomes[jnp.asarray(grid_cells(side, dims))[flat]]
+    return cell_point(corners, u)
 
 
-def _gauss_newton_uv(corners: jax.Array, target: jax.Array) -> jax.Array:
-    """corners [4, D], target [D] -> uv [2] in [0, 1]**2 minimising |bilinear(uv) - target|.
-
-    Projected Gauss-Newton from the cell centre (Newton for D = 2): each step solves the 2x2 normal
-    equations and clips to the unit square.
-    """
-    edge_u = corners[1] - corners[0]
-    edge_v = corners[3] - corners[0]
-    twist = corners[2] - corners[1] - corners[3] + corners[0]
-
-    def step(_, uv):
-        residual = _bilinear(corners, uv) - target
-        jac = jnp.stack([edge_u + uv[1] * twist, edge_v + uv[0] * twist], axis=-1)  # [D, 2]
-        normal = jac.T @ jac + _RELATIVE_DAMPING * jnp.trace(jac.T @ jac) * jnp.eye(2)
-        rhs = jac.T @ residual
-        det = normal[0, 0] * normal[1, 1] - normal[0, 1] * normal[1, 0]
-        det = jnp.where(jnp.abs(det) > _TINY, det, _TINY)
-        # Cramer's rule for the 2x2 system normal @ delta = rhs.
-        delta_u = normal[1, 1] * rhs[0] - normal[0, 1] * rhs[1]
-        delta_v = normal[0, 0] * rhs[1] - normal[1, 0] * rhs[0]
-        return jnp.clip(uv - jnp.stack([delta_u, delta_v]) / det, 0.0, 1.0)
-
-    return jax.lax.fori_loop(0, _INVERSE_ITERATIONS, step, jnp.full((2,), 0.5, target.dtype))
-
-
-# The cell edges as (from, to) corner indices, and the (u, v) of each corner (p00, p10, p11, p01).
-_EDGE_FROM = np.array([0, 1, 2, 3])
-_EDGE_TO = np.array([1, 2, 3, 0])
-_CORNER_UV = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
-
-
-def _segment_parameter(start: jax.Array, end: jax.Array, target: jax.Array) -> jax.Array:
-    """start, end, target [D] -> [] t in [0, 1] of the segment point nearest the target."""
-    along = end - start
-    t = jnp.dot(target - start, along) / jnp.maximum(jnp.dot(along, along), _TINY)
-    return jnp.clip(t, 0.0, 1.0)
-
-
-def _edge_uvs(corners: jax.Array, target: jax.Array) -> jax.Array:
-    """corners [4, D], target [D] -> [4, 2] uv of the closest point on each cell edge.
-
-    Bilinear cells have straight edges, so the closest edge point is a closed-form projection.
-    """
-    t = jax.vmap(_segment_parameter, in_axes=(0, 0, None))(
-        corners[_EDGE_FROM], corners[_EDGE_TO], target
-    )
-    uv_from = jnp.asarray(_CORNER_UV[_EDGE_FROM], target.dtype)
-    uv_to = jnp.asarray(_CORNER_UV[_EDGE_TO], target.dtype)
-    return uv_from + t[:, None] * (uv_to - uv_from)
+# The name from when grids were 2-D only; other modules call it.
+bilinear_outcome = multilinear_outcome
 
 
 def omega_for_target(
-    outcomes: jax.Array, target: jax.Array, side: int, *, symmetric: bool = True
+    outcomes: jax.Array, target: jax.Array, side: int, *, symmetric: bool = True, dims: int = 2
 ) -> jax.Array:
     """The control point whose interpolated outcome is nearest a target (the affordance interface).
 
-    For every cell the inverse bilinear map is solved by projected Gauss-Newton (least squares when
-    D = 3, i.e. the target is projected onto the curved cell surface), and the closest point of each
-    of the cell's four straight edges is added as a candidate. The candidate (over all cells) with
-    the smallest residual |bilinear(u, v) - target| wins, and omega interpolates that cell's control
-    corners at (u, v). A target inside the outcome grid is therefore reached exactly; a target
-    outside it gets the nearest point of the grid surface (clipped to the grid's boundary: (u, v)
-    never leaves [0, 1]**2, and the edge candidates make the boundary point the euclidean nearest
-    one). On folded grids several cells may contain the target; the first in cell order wins.
+    Every cell proposes candidates in its coordinates u in [0, 1]**n (grid_inverse.cell_candidates):
+    n = 1, the closest point of each segment of the outcome polyline (closed form); n = 2, the
+    inverse bilinear map by projected Gauss-Newton (least squares when D = 3: the target is
+    projected onto the curved cell surface) and the closest point of each of the cell's 4 straight
+    edges; n = 3, the inverse trilinear map by projected Gauss-Newton (least squares with
+    minimum-norm steps when D = 2), the inverse bilinear map of each of its 6 faces and the closest
+    point of each of its 12 edges. The candidate (over all cells) with the smallest residual
+    |outcome(u) - target| wins, and omega interpolates that cell's control corners at u. A target
+    inside an unfolded outcome grid is therefore reached to round-off; a target outside it gets the
+    nearest point of the grid (u never leaves [0, 1]**n, and the edge and face candidates make the
+    boundary point the euclidean nearest one, exactly for straight edges and flat faces). On folded
+    grids several cells may contain the target; the first in cell order wins.
 
     Args:
-      outcomes: [k*k, D] outcome grid of one state (D = 2 or 3), in make_control_grid order.
+      outcomes: [k**n, D] outcome grid of one state, in make_control_grid order (D = 1, 2, 3 for
+        n = 1; D = 2, 3 for n = 2, 3).
       target: [D] the desired outcome.
       side: k, points per axis.
       symmetric: the grid's value convention (see make_control_grid).
+      dims: n, the grid dimension (1, 2, 3).
 
     Returns:
-      [2] omega within the grid's range.
+      [n] omega within the grid's range.
 
     Raises:
-      ValueError: if outcomes is not [k*k, 2] or [k*k, 3].
+      ValueError: if dims is not 1, 2, 3, outcomes is not [k**n, D] with such a D, or target is
+        not [D].
     """
-    _check_outcomes(outcomes, side, (2, 3))
-    corners = outcomes[grid_cells(side)]  # [C, 4, D]
-    interior = jax.vmap(_gauss_newton_uv, in_axes=(0, None))(corners, target)  # [C, 2]
-    edges = jax.vmap(_edge_uvs, in_axes=(0, None))(corners, target)  # [C, 4, 2]
-    candidates = jnp.concatenate([interior[:, None], edges], axis=1)  # [C, 5, 2]
-    points = jax.vmap(jax.vmap(_bilinear, in_axes=(None, 0)))(corners, candidates)  # [C, 5, D]
+    _check_dims(dims)
+    _check_outcomes(outcomes, side, dims, (1, 2, 3) if dims == 1 else (2, 3))
+    _check_vector("target", target, (outcomes.shape[1],), "D")
+    corners = outcomes[grid_cells(side, dims)]  # [C, 2**n, D]
+    candidates = cell_candidates(corners, target)  # [C, M, n]
+    points = jax.vmap(jax.vmap(cell_point, in_axes=(None, 0)))(corners, candidates)  # [C, M, D]
     residual = jnp.sum((points - target[None, None]) ** 2, axis=-1).reshape(-1)
     best = jnp.argmin(residual)
-    cell, uv = best // candidates.shape[1], candidates.reshape(-1, 2)[best]
+    cell, u = best // candidates.shape[1], candidates.reshape(-1, dims)[best]
     first, step = _axis_spec(side, symmetric)
-    col_row = jnp.stack([cell % (side - 1), cell // (side - 1)]).astype(uv.dtype)
-    return first + step * (col_row + uv)
+    digits = []  # the cell's multi-index, c_0 first
+    for _ in range(dims - 1):
+        digits.append(cell % (side - 1))
+        cell = cell // (side - 1)
+    return first + step * (jnp.stack([*digits, cell]).astype(u.dtype) + u)
 
 
 def _triangle_areas(corners: jax.Array) -> jax.Array:
@@ -245,27 +230,91 @@ def _triangle_areas(corners: jax.Array) -> jax.Array:
     return jnp.stack(split_00_11 + split_10_01)
 
 
-def fold_fraction(outcomes_2d: jax.Array, side: int) -> jax.Array:
-    """Fraction of folded cells of a 2-D outcome grid.
+def _fold_fraction_1d(outcomes: jax.Array) -> jax.Array:
+    """outcomes [k, D] -> [] fraction of the polyline's k - 2 vertices where it turns back."""
+    if outcomes.shape[0] < 3:
+        return jnp.zeros((), jnp.float32)
+    segments = outcomes[1:] - outcomes[:-1]  # [k-1, D]
+    turn = jnp.sum(segments[:-1] * segments[1:], axis=-1)  # [k-2] cos(angle) * lengths
+    length_sq = jnp.sum(segments**2, axis=-1)
+    folded = (turn < 0) | (length_sq[:-1] == 0) | (length_sq[1:] == 0)
+    return jnp.mean(folded.astype(jnp.float32))
 
-    Each cell's corners (p00, p10, p11, p01) are counter-clockwise in omega space. Its orientation
-    is the sign of its signed (shoelace) area, which equals the sum of the two triangles of either
-    diagonal split. A cell is *self-intersecting* (a bow-tie) when, for BOTH diagonal splits, the
-    two triangles' signed areas have different signs (a simple non-convex cell has one split with
-    equal signs and is not counted). The majority orientation is the sign held by more
-    non-self-intersecting cells (ties go to counter-clockwise). A cell is folded if it is
+
+def _corner_jacobians(dims: int) -> tuple[np.ndarray, np.ndarray]:
+    """(high, low) [2**n, n] corner indices: the Jacobian of the multilinear cell map at corner i
+    has column j = corner high[i, j] - corner low[i, j] (the cell edge along u_j through i)."""
+    offsets = cell_corner_offsets(dims)
+    lookup = {tuple(bits): i for i, bits in enumerate(offsets)}
+
+    def corner(bits, j, bit):
+        return lookup[tuple(np.where(np.arange(dims) == j, bit, bits))]
+
+    high = [[corner(bits, j, 1) for j in range(dims)] for bits in offsets]
+    low = [[corner(bits, j, 0) for j in range(dims)] for bits in offsets]
+    return np.array(high), np.array(low)
+
+
+def _fold_fraction_3d(outcomes: jax.Array, side: int) -> jax.Array:
+    """outcomes [k**3, 3] -> [] fraction of cells not oriented like the majority (or twisted)."""
+    high, low = _corner_jacobians(3)
+    corners = outcomes[grid_cells(side, 3)]  # [C, 8, 3]
+    columns = corners[:, high] - corners[:, low]  # [C, 8 corners, 3 (u_j), 3 (D)]
+    det = jnp.sum(columns[..., 0, :] * jnp.cross(columns[..., 1, :], columns[..., 2, :]), axis=-1)
+    positive = jnp.all(det > 0, axis=-1)  # [C]
+    negative = jnp.all(det < 0, axis=-1)
+    majority_positive = jnp.sum(positive) >= jnp.sum(negative)
+    unfolded = jnp.where(majority_positive, positive, negative)
+    return jnp.mean((~unfolded).astype(jnp.float32))
+
+
+def fold_fraction(outcomes: jax.Array, side: int, dims: int = 2) -> jax.Array:
+    """Fraction of folded cells (n = 2, 3) or turning points (n = 1) of an outcome grid.
+
+    n = 2 (D = 2): each cell's corners (p00, p10, p11, p01) are counter-clockwise in omega space.
+    Its orientation is the sign of its signed (shoelace) area, which equals the sum of the two
+    triangles of either diagonal split. A cell is *self-intersecting* (a bow-tie) when, for BOTH
+    diagonal splits, the two triangles' signed areas have different signs (a simple non-convex cell
+    has one split with equal signs and is not counted). The majority orientation is the sign held by
+    more non-self-intersecting cells (ties go to counter-clockwise). A cell is folded if it is
     self-intersecting, or its orientation differs from the majority, or its area is exactly zero.
-    A cleanly unfolded grid, however rotated or mirrored, scores 0.
+
+    n = 3 (D = 3): the orientation of a cell at a corner is the sign of the Jacobian determinant of
+    its trilinear map there (6 times the signed volume of the tetrahedron of the corner and its 3
+    edge neighbours). A cell is oriented if the determinants at all 8 corners are positive, or all
+    negative; the majority orientation is the one more cells have (ties go to positive). A cell is
+    folded unless it has the majority orientation: mixed signs (a twisted cell, or one with a
+    re-entrant corner: stricter than the n = 2 rule, which spares simple non-convex cells) and zero
+    determinants (degenerate cells) count as folded.
+
+    n = 1 (any D): a polyline has no orientation in D >= 2, so a fold is a local reversal: the
+    fraction of the k - 2 inner vertices where consecutive segments s_i, s_{i+1} turn back by more
+    than 90 degrees (s_i . s_{i+1} < 0, in D = 1 a change of direction), or where one of them has
+    zero length. It is 0 for k = 2. Loops that cross themselves without a sharp turn are not
+    counted.
+
+    A cleanly unfolded grid, however rotated or mirrored, scores 0 in every n.
 
     Args:
-      outcomes_2d: [k*k, 2] outcome grid, in make_control_grid order.
+      outcomes: [k**n, D] outcome grid, in make_control_grid order (D = n for n = 2, 3).
       side: k, points per axis.
+      dims: n, the grid dimension (1, 2, 3).
 
     Returns:
-      [] float32 fraction of the (k-1)**2 cells that are folded.
+      [] float32 fraction of the (k-1)**n cells (n = 2, 3) or k - 2 vertices (n = 1) that fold.
+
+    Raises:
+      ValueError: if dims is not 1, 2, 3, or outcomes is not [k**n, D] with D = n for n = 2, 3
+        (cells have an orientation only when they fill the target space).
     """
-    _check_outcomes(outcomes_2d, side, (2,))
-    areas = jax.vmap(_triangle_areas)(outcomes_2d[grid_cells(side)])  # [C, 4]
+    _check_dims(dims)
+    why = "" if dims == 1 else " (n-dim cells have an orientation only in D = n)"
+    _check_outcomes(outcomes, side, dims, None if dims == 1 else (dims,), why)
+    if dims == 1:
+        return _fold_fraction_1d(outcomes)
+    if dims == 3:
+        return _fold_fraction_3d(outcomes, side)
+    areas = jax.vmap(_triangle_areas)(outcomes[grid_cells(side)])  # [C, 4]
     signs = jnp.sign(areas)
     self_intersecting = (signs[:, 0] != signs[:, 1]) & (signs[:, 2] != signs[:, 3])
     orientation = jnp.sign(areas[:, 0] + areas[:, 1])
