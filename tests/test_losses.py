@@ -14,7 +14,7 @@ pytestmark = pytest.mark.usefixtures("strict_numerics")
 TRIANGLE = jnp.array([[0.0, 0.0], [3.0, 0.0], [0.0, 4.0]])
 
 # Jitted once per objective: compiling whole losses is cheaper than op-by-op dispatch on the CPU.
-_spread_loss = jax.jit(losses.spread_loss, static_argnums=2, static_argnames=("objective",))
+_spread_loss = jax.jit(losses.spread_loss, static_argnums=2, static_argnames=("objective", "dims"))
 
 
 def test_pairwise_sq_distances():
@@ -74,6 +74,21 @@ def test_grid_smoothness_by_hand():
         losses.grid_smoothness(outputs, 3)
 
 
+def test_grid_smoothness_1d_3d_by_hand():
+    # n = 1, k = 3: outputs 0, 1, 3 -> (0-1)^2 = 1, (1-3)^2 = 4, mean 2.5.
+    assert float(losses.grid_smoothness(jnp.array([[0.0], [1.0], [3.0]]), 3, dims=1)) == 2.5
+    # n = 3, k = 2: p = x + 2 y + 4 z with output p^2 = 0, 1, 4, 9, 16, 25, 36, 49. Along x the
+    # pairs (p, p + 1) differ by 1, 5, 9, 13 -> mean square 276 / 4 = 69; along y (p, p + 2) by
+    # 4, 8, 20, 24 -> 1056 / 4 = 264; along z (p, p + 4) by 16, 24, 32, 40 -> 3456 / 4 = 864.
+    cube = (jnp.arange(8.0) ** 2)[:, None]
+    assert float(losses.grid_smoothness(cube, 2, dims=3)) == 69.0 + 264.0 + 864.0
+    # The same 8 outputs read as a 2-D grid would need side**2 = 8 rows: no side fits.
+    with pytest.raises(ValueError, match=r"side\*\*dims = 9.*\(8, 1\)"):
+        losses.grid_smoothness(cube, 3, dims=2)
+    with pytest.raises(ValueError, match=r"side\*\*dims = 4.*\(4,\)"):
+        losses.grid_smoothness(jnp.zeros(4), 2)  # the outputs need a D_all axis
+
+
 def test_spread_loss_objectives():
     points = jnp.array([[0.0, 0.0], [3.0, 0.0], [0.0, 4.0], [3.0, 4.0]])  # 2 x 2 grid
     outputs = jnp.array([[0.0], [1.0], [2.0], [4.0]])  # smoothness 9 (see above)
@@ -91,6 +106,16 @@ def test_spread_loss_objectives():
     assert float(metrics_soft["min_sq_distance"]) == 9.0
     with pytest.raises(ValueError, match="'min', 'softmin', 'nn'"):
         losses.spread_loss(points, outputs, 2, objective="max")
+
+
+def test_spread_loss_passes_dims_to_smoothness():
+    # n = 1, k = 4: tips at x = 0, 3, 4, 8 (min squared spacing 1), outputs 0, 1, 3, 6 (smoothness
+    # (1 + 4 + 9) / 3 = 14 / 3): loss = -1 + 0.1 * 14 / 3.
+    points = jnp.array([[0.0, 0.0], [3.0, 0.0], [4.0, 0.0], [8.0, 0.0]])
+    outputs = jnp.array([[0.0], [1.0], [3.0], [6.0]])
+    loss, metrics = _spread_loss(points, outputs, 4, dims=1)
+    np.testing.assert_allclose(metrics["smoothness"], 14 / 3, rtol=1e-6)
+    np.testing.assert_allclose(loss, -1.0 + 0.1 * 14 / 3, rtol=1e-6)
 
 
 def test_gaussian_nll_by_hand():

@@ -110,26 +110,42 @@ def mean_nearest_neighbour_distance(x: jax.Array, *, squared: bool = False) -> j
     return jnp.mean(jnp.min(_off_diagonal_distances(x, squared), axis=-1))
 
 
-def grid_smoothness(outputs: jax.Array, side: int) -> jax.Array:
-    """The original reacher's neighbour smoothness delta (original-code.md 2.7).
+def grid_smoothness(outputs: jax.Array, side: int, dims: int = 2) -> jax.Array:
+    """The original reacher's neighbour smoothness delta (original-code.md 2.7), for n-dim grids.
 
-    delta = mean((G[:, :-1] - G[:, 1:])**2) + mean((G[:-1, :] - G[1:, :])**2), where G is outputs
-    reshaped to [k (row = omega_y), k (col = omega_x), D_all]; each term is a mean over its own
-    k (k - 1) D_all elements. The original applies it to all 24 predicted link coordinates.
+    delta = sum over the n omega coordinates j of mean((G_lo - G_hi)**2), where G is outputs
+    reshaped to [k, ..., k (n axes, the last = omega coordinate 0), D_all] and G_lo, G_hi are its
+    slices 0 ... k-2 and 1 ... k-1 along coordinate j; each term is a mean over its own
+    k**(n-1) (k - 1) D_all elements. For n = 2 this is the original's
+    mean((G[:, :-1] - G[:, 1:])**2) + mean((G[:-1, :] - G[1:, :])**2) with G [k (row = omega_y),
+    k (col = omega_x), D_all]. The original applies it to all 24 predicted link coordinates.
 
     Args:
-      outputs: [k*k, D_all] every predicted output of the grid points, in make_control_grid order.
-      side: k, points per axis.
+      outputs: [k**n, D_all] every predicted output of the grid points, in make_control_grid order.
+      side: k, points per axis (>= 2).
+      dims: n, the grid dimension (>= 1).
 
     Returns:
       [] delta.
+
+    Raises:
+      ValueError: if side < 2, dims < 1, or outputs is not [k**n, D_all].
     """
-    if outputs.shape[0] != side * side:
-        raise ValueError(f"outputs must have side**2 = {side * side} rows; got {outputs.shape}")
-    g = outputs.reshape(side, side, -1)
-    along_x = jnp.mean((g[:, :-1] - g[:, 1:]) ** 2)
-    along_y = jnp.mean((g[:-1, :] - g[1:, :]) ** 2)
-    return along_x + along_y
+    if side < 2 or dims < 1:
+        raise ValueError(f"side must be >= 2 and dims >= 1; got side {side}, dims {dims}")
+    if outputs.ndim != 2 or outputs.shape[0] != side**dims:
+        raise ValueError(
+            f"outputs must have shape [side**dims = {side**dims}, D_all]; got {outputs.shape}"
+        )
+    g = outputs.reshape((side,) * dims + (-1,))
+    delta = None
+    for coordinate in range(dims):
+        axis = dims - 1 - coordinate  # coordinate 0 varies fastest: the last grid axis
+        low = jax.lax.slice_in_dim(g, 0, side - 1, axis=axis)
+        high = jax.lax.slice_in_dim(g, 1, side, axis=axis)
+        term = jnp.mean((low - high) ** 2)
+        delta = term if delta is None else delta + term
+    return delta
 
 
 def spread_loss(
@@ -141,6 +157,7 @@ def spread_loss(
     smoothness_weight: float | jax.Array = DEFAULT_SMOOTHNESS_WEIGHT,
     temperature: float | jax.Array = DEFAULT_SOFTMIN_TEMPERATURE,
     squared: bool = True,
+    dims: int = 2,
 ) -> tuple[jax.Array, Metrics]:
     """The proposer's loss for one state: -spread + smoothness_weight * smoothness.
 
@@ -151,12 +168,14 @@ def spread_loss(
     Args:
       outcomes_target: [G, D] grid outcomes in the target space (e.g. the tip position).
       outputs_all: [G, D_all] all predicted outputs, for the smoothness term.
-      side: k, points per axis (G = k * k).
+      side: k, points per axis (G = k**dims).
       objective: "min" (min_pairwise_distance, the original), "softmin"
         (soft_min_pairwise_distance) or "nn" (mean_nearest_neighbour_distance).
       smoothness_weight: weight of grid_smoothness; may be traced.
       temperature: soft-min temperature (objective "softmin" only); may be traced.
       squared: whether the spread uses squared distances (forwarded to every objective).
+      dims: n, the grid dimension, for the smoothness term's neighbours (2: the reacher and hexapod
+        grids).
 
     Returns:
       ([] loss, metrics with "spread", "smoothness" and "min_sq_distance", the hard minimum squared
@@ -172,7 +191,7 @@ def spread_loss(
         spread = soft_min_pairwise_distance(outcomes_target, temperature, squared=squared)
     else:
         spread = mean_nearest_neighbour_distance(outcomes_target, squared=squared)
-    smoothness = grid_smoothness(outputs_all, side)
+    smoothness = grid_smoothness(outputs_all, side, dims)
     loss = -spread + smoothness_weight * smoothness
     metrics = {
         "spread": spread,
