@@ -75,3 +75,20 @@ def test_a_tiny_algorithm_one_run_through_the_generic_loop(name, tmp_path):
     for a, b in zip(jax.tree.leaves(state["params"]), jax.tree.leaves(loaded.state["params"]),
                     strict=True):  # fmt: skip
         np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("dims", [1, 3])
+def test_the_reacher_grid_takes_any_dimension(dims):
+    """grid_dims n: a k^n grid of n-D omegas through the proposer, the rollout and the loss."""
+    robot = registry.get("reacher")
+    config = robot.config("tiny", grid_dims=dims)
+    stages = robot.make_stages(config)
+    params = stages.initial_state()["params"]
+    assert stages.model.grid.shape == (config.grid_side**dims, dims)
+    rollout, context = robot.grid_rollout(config)
+    out = jax.jit(lambda p: rollout(stages.model, p, context))(params)
+    assert out.outcomes.shape == (config.grid_side**dims, 3)
+    with pytest.raises(ValueError, match="grid_dims must be one of"):
+        robot.config("tiny", grid_dims=4)
+    with pytest.raises(ValueError, match="grid_dims must be 2 for the hexapod"):
+        registry.config("hexapod", "tiny", grid_dims=3)

@@ -35,7 +35,7 @@ def one_of(config, name: str, allowed) -> None:
     """ValueError naming the field unless its value is one of ``allowed``."""
     if getattr(config, name) not in allowed:
         raise ValueError(
-            f"{name} must be one of {', '.join(allowed)}; got {getattr(config, name)!r}"
+            f"{name} must be one of {', '.join(map(str, allowed))}; got {getattr(config, name)!r}"
         )
 
 

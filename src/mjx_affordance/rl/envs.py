@@ -89,7 +89,10 @@ def interface_episodes(env: brax_base.Env, keys: jax.Array, measured: bool = Fal
     def act(state):
         task = state.pipeline_state
         outcomes = env.interface_grid(task, measured)
-        return grid.omega_for_target(outcomes, task.goal, model.side, symmetric=model.symmetric)
+        dims = model.grid.shape[1]
+        return grid.omega_for_target(
+            outcomes, task.goal, model.side, symmetric=model.symmetric, dims=dims
+        )
 
     def episode(key):
         state = env.reset(key)

@@ -37,6 +37,9 @@ class HexapodConfig:
     robot: Literal["hexapod"] = "hexapod"
     seed: int = 0
     grid_side: int = 7  # original MESH = 7 (49 gaits); 9 works too
+    # The control space's dimension n (k^n grid). The hexapod's walking controller, playouts and
+    # RL env act on a 2-D omega, so 2 is the only value it takes for now.
+    grid_dims: int = 2
     symmetric_grid: bool = True
     horizon: int = 5  # time points of one policy (original ACTION = 5: 10 gait cycles)
     playout_length: int = 10  # time points of a recorded playout (original LEN = 10)
@@ -131,6 +134,11 @@ class HexapodConfig:
     def validate(self) -> "HexapodConfig":
         """Raises ValueError naming the first bad field and its allowed range."""
         configs.at_least(self, "grid_side", 2)
+        if self.grid_dims != 2:
+            raise ValueError(
+                f"grid_dims must be 2 for the hexapod (its walking controller, playouts and RL env "
+                f"act on a 2-D omega), got {self.grid_dims!r}"
+            )
         for name in (
             "horizon", "playout_length", "random_playouts", "collect_batch", "predictor_hidden",
             "proposer_hidden", "predictor_epochs_first", "predictor_batch", "walk_targets",

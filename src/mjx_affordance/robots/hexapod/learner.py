@@ -53,7 +53,9 @@ def make_model(config: HexapodConfig) -> HexapodModel:
         action_scale=config.action_scale,
         state_size=config.state_size,
     )
-    control = grid.make_control_grid(config.grid_side, 2, symmetric=config.symmetric_grid)
+    control = grid.make_control_grid(
+        config.grid_side, config.grid_dims, symmetric=config.symmetric_grid
+    )
     return HexapodModel(
         nets, control, config.grid_side, config.symmetric_grid, config.sensor_velocity
     )

@@ -21,6 +21,9 @@ class ReacherConfig:
     seed: int = 0
     # Control grid (original: MESH = 9 for proposer training, symmetric here; see README).
     grid_side: int = 9
+    # The control space's dimension n: a k^n grid of omegas in [-1, 1]^n (the paper: n = 2, any n
+    # allowed; the arm's tip is 3-D, so n = 3 can pass through the reachable set).
+    grid_dims: int = 2
     symmetric_grid: bool = True
     # Data (paper: 200 000 random + 90 000 proposer samples; one random scene per sample).
     random_samples: int = 200_000
@@ -72,6 +75,7 @@ class ReacherConfig:
     def validate(self) -> "ReacherConfig":
         """Raises ValueError naming the first bad field and its allowed range."""
         configs.at_least(self, "grid_side", 2)
+        configs.one_of(self, "grid_dims", (1, 2, 3))
         for name in (
             "random_samples", "collect_batch", "test_size", "encoder_hidden", "proposer_hidden",
             "predictor_batch", "proposer_batch", "eval_scenes", "eval_reference_actions",
@@ -106,11 +110,11 @@ class ReacherConfig:
                 f"spread_objective must be one of min, softmin, nn; got {self.spread_objective!r}"
             )
         # The proposer step holds proposer_batch x grid points x (features + activations).
-        grid_points = self.grid_side**2
+        grid_points = self.grid_side**self.grid_dims
         if self.proposer_batch * grid_points > 2**20:
             raise ValueError(
-                f"proposer_batch x grid_side^2 = {self.proposer_batch * grid_points} worlds per "
-                f"proposer step is too large for memory (allowed <= {2**20})"
+                f"proposer_batch x grid_side^grid_dims = {self.proposer_batch * grid_points} "
+                f"worlds per proposer step is too large for memory (allowed <= {2**20})"
             )
         return self
 

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import matplotlib.pyplot as plt
 import numpy as np
 
-from mjx_affordance import viz
+from mjx_affordance import grid, viz
 from mjx_affordance.robots.reacher import constants as RC
 from mjx_affordance.robots.reacher import env
 
@@ -49,10 +49,32 @@ def plot_tip_clouds(
     return viz.save(fig, path)
 
 
+def _grid_lines(ax, points: np.ndarray, side: int, dims: int, colour: str, **style) -> None:
+    """The top view (x, y) of a grid of points [side**dims, >=2]: a line between every two grid
+    neighbours (any dims)."""
+    xy = np.asarray(points)[:, :2]
+    for p, q in grid.neighbour_pairs(side, dims):
+        ax.plot(xy[[p, q], 0], xy[[p, q], 1], color=colour, lw=0.7, **style)
+
+
+def _omega_colours(side: int, dims: int) -> np.ndarray:
+    """[side**dims, 3] RGB colours of the grid points: their omega coordinates, mapped to [0, 1]
+    (the third colour channel 0.5 for a 1-D or 2-D omega)."""
+    omega = (np.asarray(grid.make_control_grid(side, dims)) + 1.0) / 2.0
+    return np.concatenate([omega, np.full((omega.shape[0], 3 - dims), 0.5)], axis=-1)
+
+
 def plot_outcome_grid(
-    outcomes: np.ndarray, side: int, path, *, predicted: np.ndarray | None = None, title: str = ""
+    outcomes: np.ndarray,
+    side: int,
+    path,
+    *,
+    predicted: np.ndarray | None = None,
+    title: str = "",
+    dims: int = 2,
 ) -> pathlib.Path:
-    """An outcome grid [side*side, >=2] (x, y used) with grid lines, points coloured by omega.
+    """An outcome grid [side**dims, >=2] from above (x, y) with lines between grid neighbours,
+    points coloured by omega.
 
     ``predicted``, if given, is drawn in red beside the actual grid (blue), as the paper's figures.
     """
@@ -61,21 +83,17 @@ def plot_outcome_grid(
     if predicted is not None:
         grids.append((predicted, "tab:red", "predicted"))
     for points, colour, label in grids:
-        g = np.asarray(points)[:, :2].reshape(side, side, 2)
-        for k in range(side):
-            ax.plot(g[k, :, 0], g[k, :, 1], color=colour, lw=0.7, alpha=0.7)
-            ax.plot(g[:, k, 0], g[:, k, 1], color=colour, lw=0.7, alpha=0.7)
+        _grid_lines(ax, points, side, dims, colour, alpha=0.7)
         ax.plot([], [], color=colour, label=label)
-    omega_x, omega_y = np.meshgrid(np.linspace(0, 1, side), np.linspace(0, 1, side))
-    colours = np.stack([omega_x.ravel(), omega_y.ravel(), 0.5 * np.ones(side * side)], -1)
+    colours = _omega_colours(side, dims)
     ax.scatter(outcomes[:, 0], outcomes[:, 1], c=colours, s=18, zorder=3)
-    ax.set(title=title, xlabel="x", ylabel="y", aspect="equal")
+    ax.set(title=title, xlabel="x (world units)", ylabel="y (world units)", aspect="equal")
     ax.legend()
     return viz.save(fig, path)
 
 
 def plot_aware_vs_blind(
-    aware_tips: np.ndarray, blind_tips: np.ndarray, scenes, side: int, path
+    aware_tips: np.ndarray, blind_tips: np.ndarray, scenes, side: int, path, dims: int = 2
 ) -> pathlib.Path:
     """Paper Fig. 3: grid tips (top view) with the true image (top) and a blank one (bottom).
 
@@ -90,11 +108,9 @@ def plot_aware_vs_blind(
         for row, (tips, label) in enumerate([(aware_tips, "aware"), (blind_tips, "blind")]):
             ax = axes[row, col]
             _obstacle_patches(ax, mocap[col], active[col])
-            g = tips[col][:, :2].reshape(side, side, 2)
-            for k in range(side):
-                ax.plot(g[k, :, 0], g[k, :, 1], color="tab:blue", lw=0.7)
-                ax.plot(g[:, k, 0], g[:, k, 1], color="tab:blue", lw=0.7)
-            ax.set(title=f"scene {col + 1}: {label}", aspect="equal", xlim=(-9, 9), ylim=(-9, 9))
+            _grid_lines(ax, tips[col], side, dims, "tab:blue")
+            ax.set(title=f"scene {col + 1}: {label}", aspect="equal", xlim=(-9, 9), ylim=(-9, 9),
+                   xlabel="x (world units)", ylabel="y (world units)")  # fmt: skip
     return viz.save(fig, path)
 
 

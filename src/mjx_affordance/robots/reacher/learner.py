@@ -26,20 +26,24 @@ class ReacherModel(NamedTuple):
     """Networks and grid of one reacher run (static structure, no parameters)."""
 
     nets: networks.ReacherNetworks
-    grid: jax.Array  # [G, 2] control points omega
+    grid: jax.Array  # [G, n] control points omega (G = side**n)
     side: int
     symmetric: bool = True  # the grid's value convention (grid.make_control_grid)
+    dims: int = 2  # n, the control space's dimension
 
 
 def make_model(config: ReacherConfig) -> ReacherModel:
+    """The networks and control grid (``grid_side**grid_dims`` points) of a config."""
     nets = networks.make_networks(
         encoder_hidden=config.encoder_hidden,
         predictor_hidden=config.encoder_hidden,
         proposer_hidden=config.proposer_hidden,
         dropout=config.dropout,
+        control_dims=config.grid_dims,
     )
-    control = grid.make_control_grid(config.grid_side, 2, symmetric=config.symmetric_grid)
-    return ReacherModel(nets, control, config.grid_side, config.symmetric_grid)
+    n = config.grid_dims
+    control = grid.make_control_grid(config.grid_side, n, symmetric=config.symmetric_grid)
+    return ReacherModel(nets, control, config.grid_side, config.symmetric_grid, n)
 
 
 def init_params(model: ReacherModel, key: jax.Array) -> dict:
@@ -210,6 +214,7 @@ def proposer_loss(
             objective=config.spread_objective,
             smoothness_weight=config.smoothness_weight,
             temperature=config.softmin_temperature,
+            dims=model.dims,
         )
 
     loss, metrics = jax.vmap(one)(images, scenes)

@@ -40,15 +40,23 @@ from mjx_affordance.robots.reacher.config import ReacherConfig
 _EVAL_STREAM = 999_999  # fold_in index of the held-out scenes (training uses 0..cycles+1)
 
 
-def _grid_stats(tips: jax.Array, reference: jax.Array, side: int, radius: float) -> dict:
+def _grid_stats(
+    tips: jax.Array, reference: jax.Array, side: int, radius: float, dims: int = 2
+) -> dict:
     """Spacing, coverage and folds of ONE scene's grid tips [G, 3] against reference tips [R, 3]."""
     nearest = jnp.min(jnp.linalg.norm(reference[:, None] - tips[None], axis=-1), axis=1)
     return {
         "min_spacing": jnp.sqrt(losses.min_pairwise_distance(tips)),
         "nn_spacing": losses.mean_nearest_neighbour_distance(tips),
         "coverage": jnp.mean(nearest <= radius),
-        "fold_fraction": grid.fold_fraction(tips[:, :2], side),
+        "fold_fraction": _folds(tips, side, dims),
     }
+
+
+def _folds(tips: jax.Array, side: int, dims: int) -> jax.Array:
+    """The fold fraction of a grid of tips [G, 3]: a 2-D grid seen from above (the top view's
+    (x, y)), a 1-D or 3-D grid in space (grid.fold_fraction)."""
+    return grid.fold_fraction(tips[:, :2] if dims == 2 else tips, side, dims)
 
 
 def evaluate_reacher(
@@ -61,7 +69,8 @@ def evaluate_reacher(
     key = jax.random.fold_in(jax.random.key(config.seed), _EVAL_STREAM)
     scene_key, ref_key, target_key = jax.random.split(key, 3)
     n_scenes, n_ref, side = config.eval_scenes, config.eval_reference_actions, config.grid_side
-    g = side * side
+    dims = config.grid_dims
+    g = side**dims
     obstacle = sim.sample_scenes(scene_key, n_scenes, min_obstacles=1)
     scenes = jax.tree.map(  # scene 0: obstacle-free; 1..n: obstacle scenes
         lambda e, o: jnp.concatenate([e[None], o]), env.empty_scene(), obstacle
@@ -79,9 +88,9 @@ def evaluate_reacher(
     outcomes = outcomes.reshape(n_scenes + 1, per_scene, -1)
     tips = outcomes[..., learner.TIP]
     aware_tips, blind_tips, ref_tips = tips[:, :g], tips[:, g : 2 * g], tips[:, 2 * g :]
-    stats = jax.vmap(_grid_stats, in_axes=(0, 0, None, None))
-    aware = stats(aware_tips, ref_tips, side, config.coverage_radius)
-    blind = stats(blind_tips, ref_tips, side, config.coverage_radius)
+    stats = jax.vmap(_grid_stats, in_axes=(0, 0, None, None, None))
+    aware = stats(aware_tips, ref_tips, side, config.coverage_radius, dims)
+    blind = stats(blind_tips, ref_tips, side, config.coverage_radius, dims)
     predicted_tips = predicted(images)[..., learner.TIP]
 
     # Reach: omega from the inverse map of the actual grid, executed. Two target sets per scene:
@@ -91,10 +100,10 @@ def evaluate_reacher(
     arm_key, span_key = jax.random.split(target_key)
     target_idx = jax.random.randint(arm_key, (n_scenes + 1, n_targets), 0, n_ref)
     arm_targets = jnp.take_along_axis(ref_tips, target_idx[..., None], axis=1)
-    span_omegas = jax.random.uniform(span_key, (n_scenes + 1, n_targets, 2), minval=-1, maxval=1)
+    span_omegas = jax.random.uniform(span_key, (n_scenes + 1, n_targets, dims), minval=-1, maxval=1)
     interpolate = jax.vmap(  # over scenes, then targets
         jax.vmap(
-            lambda o, w: grid.bilinear_outcome(o, w, side, symmetric=config.symmetric_grid),
+            lambda o, w: grid.multilinear_outcome(o, w, side, symmetric=config.symmetric_grid),
             (None, 0),
         )
     )
@@ -103,7 +112,9 @@ def evaluate_reacher(
     omega = jax.jit(
         jax.vmap(
             jax.vmap(
-                lambda t, o: grid.omega_for_target(o, t, side, symmetric=config.symmetric_grid),
+                lambda t, o: grid.omega_for_target(
+                    o, t, side, symmetric=config.symmetric_grid, dims=dims
+                ),
                 (0, None),
             )
         )
@@ -175,12 +186,13 @@ def evaluate(out: pathlib.Path, config: ReacherConfig, stages, state: dict, hist
     figures.plot_outcome_grid(
         arrays["aware_tips"][0], side, out / "outcome_grid_free.png",
         predicted=arrays["predicted_tips"][0], title="obstacle-free scene: tips, top view",
+        dims=config.grid_dims,
     )  # fmt: skip
     scenes = arrays["scenes"]
     figures.plot_aware_vs_blind(
         arrays["aware_tips"][1:], arrays["blind_tips"][1:],
         (np.asarray(scenes.mocap_pos[1:]), np.asarray(scenes.active[1:])), side,
-        out / "aware_vs_blind.png",
+        out / "aware_vs_blind.png", config.grid_dims,
     )  # fmt: skip
     curves = {"proposer spread": [], "predictor train MSE": []}
     for h in history:

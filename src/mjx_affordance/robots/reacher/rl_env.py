@@ -103,7 +103,8 @@ def sample_tasks(
     if goal_source == "random_action":
         angles = jax.random.uniform(goal_key, (n, RC.NUM_JOINTS), minval=-1.0, maxval=1.0)
     else:
-        omegas = jax.random.uniform(goal_key, (n, 2), minval=-1.0, maxval=1.0)
+        dims = proposer.model.grid.shape[1]
+        omegas = jax.random.uniform(goal_key, (n, dims), minval=-1.0, maxval=1.0)
 
         def propose(scene, omega):
             image = env.scene_image(physics.model, scene)
@@ -225,7 +226,7 @@ class ReacherGoalEnv(brax_base.Env):
 
     @property
     def action_size(self) -> int:
-        return RC.NUM_JOINTS if self.action_space == "raw" else 2
+        return RC.NUM_JOINTS if self.action_space == "raw" else self.proposer.model.grid.shape[1]
 
     @property
     def backend(self) -> str:
