@@ -107,7 +107,7 @@ def fault_robot(robot: str, preset: str, kills: int, rng: random.Random, tmp: pa
     baseline = _result(base)
     keep = rundir.read_json(base / "config.json")["checkpoint_keep"]
     print(f"{robot}: baseline {baseline_s:.0f} s", flush=True)
-    log, runs, tried, run_index = [], [], 0, 0
+    log, finished, tried, run_index = [], [], 0, 0
     out = tmp / f"{robot}-killed-{run_index}"
     while tried < kills:
         mode = ("random", "save")[tried % 2]
@@ -123,7 +123,7 @@ def fault_robot(robot: str, preset: str, kills: int, rng: random.Random, tmp: pa
             if proc.returncode != 0:
                 raise SystemExit(f"{robot}: a resumed run failed:\n{errors.read_text()[-3000:]}")
             identical = _result(out) == baseline
-            runs.append({"dir": out.name, "identical": identical})
+            finished.append({"dir": out.name, "identical": identical})
             print(f"{robot}: run {run_index} finished, identical to the baseline: {identical}",
                   flush=True)  # fmt: skip
             run_index += 1
@@ -144,8 +144,8 @@ def fault_robot(robot: str, preset: str, kills: int, rng: random.Random, tmp: pa
                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)  # fmt: skip
     if done.returncode != 0:
         raise SystemExit(f"{robot}: the last resume failed:\n{done.stderr[-3000:]}")
-    runs.append({"dir": out.name, "identical": _result(out) == baseline})
-    return {"baseline_s": baseline_s, "kills": log, "runs": runs}
+    finished.append({"dir": out.name, "identical": _result(out) == baseline})
+    return {"baseline_s": baseline_s, "kills": log, "runs": finished}
 
 
 def main() -> None:

@@ -3,6 +3,7 @@ one trace, determinism) and a tiny Algorithm-1 run through the generic loop, res
 
 import dataclasses
 import json
+import pathlib
 
 import jax
 import numpy as np
@@ -92,3 +93,17 @@ def test_the_reacher_grid_takes_any_dimension(dims):
         robot.config("tiny", grid_dims=4)
     with pytest.raises(ValueError, match="grid_dims must be 2 for the hexapod"):
         registry.config("hexapod", "tiny", grid_dims=3)
+
+
+def test_every_recorded_run_config_still_loads():
+    """The Algorithm-1 configs of results/ (recorded by earlier versions) load as today's configs:
+    a field added since counts as its default."""
+    root = pathlib.Path(__file__).resolve().parents[1] / "results"
+    loaded = 0
+    for path in sorted(root.rglob("config.json")):
+        fields = json.loads(path.read_text())
+        if isinstance(fields, dict) and fields.get("robot") in ROBOTS and "grid_side" in fields:
+            config = registry.config_from_json(path.read_text())
+            assert config.dynamics == "learned" and config.grid_dims == 2, path
+            loaded += 1
+    assert loaded >= 20

@@ -187,24 +187,37 @@ _HOLD = textwrap.dedent(
 
 def test_a_second_writer_fails_at_once_naming_the_holder(tmp_path, capsys, no_training):
     out = _fake_run(tmp_path / "run")
-    holder = subprocess.Popen(
-        [sys.executable, "-c", _HOLD, str(out)], stdout=subprocess.PIPE, text=True
-    )
+    ablation, rl_out = tmp_path / "ablation", tmp_path / "rl"
+    for directory, kind in ((ablation, "ablation"), (rl_out, "rl")):
+        directory.mkdir()
+        rundir.write_marker(directory, kind)
+    holders = {
+        path: subprocess.Popen(
+            [sys.executable, "-c", _HOLD, str(path)], stdout=subprocess.PIPE, text=True
+        )  # fmt: skip
+        for path in (out, ablation, rl_out)
+    }
     try:
-        assert holder.stdout.readline().strip() == "held"
+        assert all(h.stdout.readline().strip() == "held" for h in holders.values())
         export = ["export", str(out), "--out", str(tmp_path / "export"), "--no-cache"]
-        for argv in (_train(out, "--resume"), _train(out, "--overwrite"),
-                     ["evaluate", str(out), "--no-cache"], export):  # fmt: skip
+        ablate = ["ablate", "reacher", "--out", str(ablation), "--resume", "--no-cache"]
+        rl = ["rl", "reacher", "--preset", "tiny", "--out", str(rl_out), "--resume", "--no-cache"]
+        for held, argv in ((out, _train(out, "--resume")), (out, _train(out, "--overwrite")),
+                           (out, ["evaluate", str(out), "--no-cache"]), (out, export),
+                           (ablation, ablate), (rl_out, rl)):  # fmt: skip
             start = time.monotonic()
             line = _cli_error(capsys, argv)
-            assert f"{out} is in use by another mjx-affordance process (PID {holder.pid})" in line
+            pid = holders[held].pid
+            assert f"{held} is in use by another mjx-affordance process (PID {pid})" in line
             assert time.monotonic() - start < 10  # at once, not after a wait
-        assert (out / "config.json").exists()
+        assert (out / "config.json").exists() and not (rl_out / "proposer").exists()
     finally:
-        holder.kill()
-        holder.wait()
+        for holder in holders.values():
+            holder.kill()
+            holder.wait()
     with rundir.lock(out):  # released by the kernel when its holder died
-        pass
+        with rundir.lock(out):  # and re-entrant within a process
+            pass
 
 
 def test_non_finite_numbers_are_rejected_wherever_nan_is():

@@ -234,11 +234,14 @@ def _rl(args: RL) -> None:
     rl_results.check_out(
         args.out, config, resume=args.resume, overwrite=args.overwrite, run=args.run
     )
-    proposer = rl.obtain_proposer(config, args.run, args.preset, args.out / "proposer")
-    source = str(args.run or args.out / "proposer") if proposer is not None else "none"
-    metrics = rl.run(
-        config, args.out, proposer, source, resume=args.resume, overwrite=args.overwrite
-    )
+    from mjx_affordance import rundir
+
+    with rundir.lock(args.out):  # before the proposer is trained (rl.run locks it again)
+        proposer = rl.obtain_proposer(config, args.run, args.preset, args.out / "proposer")
+        source = str(args.run or args.out / "proposer") if proposer is not None else "none"
+        metrics = rl.run(
+            config, args.out, proposer, source, resume=args.resume, overwrite=args.overwrite
+        )
     print(rl_results.table(metrics))
     print(f"metrics, history and learning_curves.png in {args.out}")
 

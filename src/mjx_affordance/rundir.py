@@ -204,16 +204,27 @@ def delete_owned(out: pathlib.Path, kind_: str) -> None:
     (out / MARKER).unlink(missing_ok=True)
 
 
+_held: dict[pathlib.Path, int] = {}  # the locks this process holds: path -> depth
+
+
 @contextlib.contextmanager
 def lock(out: pathlib.Path):
-    """Holds ``out``'s lock (creating ``out``) while the block runs.
+    """Holds ``out``'s lock (creating ``out``) while the block runs; re-entrant within a process
+    (a command that locks a directory may call a function that locks it again).
 
     Raises:
       InUseError: another process holds it; the message names its PID.
     """
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    path = out / LOCK
+    path = (out / LOCK).resolve()
+    if path in _held:
+        _held[path] += 1
+        try:
+            yield
+        finally:
+            _held[path] -= 1
+        return
 
     def record_pid(fd: int) -> None:
         os.ftruncate(fd, 0)
@@ -228,9 +239,11 @@ def lock(out: pathlib.Path):
             f"{out} is in use by another mjx-affordance process (PID {pid}); wait for it to end "
             "or stop it"
         ) from None
+    _held[path] = 1
     try:
         yield
     finally:
+        del _held[path]
         held.release()
 
 

@@ -125,7 +125,7 @@ def train_proposer(
         checked = [name for name in names if name not in unchecked]
         loop.raise_if_steps_not_finite(metrics, checked, stage, c, size)
         for name in names:
-            values = np.asarray(metrics[name], np.float64).reshape(-1)
+            values = np.asarray(metrics[name]).reshape(-1)  # its own dtype: the mean as before
             if name in unchecked:  # the mean of the finite ones (None if none was)
                 values = values[np.isfinite(values)]
             log[name].append(float(np.mean(values)) if values.size else None)

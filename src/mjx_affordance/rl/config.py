@@ -5,7 +5,6 @@ Every field is static. Each robot's ``rl_env`` module adds its checks (its goals
 """
 
 import dataclasses
-import json
 import math
 from typing import Literal
 
@@ -90,11 +89,11 @@ class RLConfig:
         for name in ("num_seeds", "episode_length", "task_bank", "eval_task_bank",
                      "num_timesteps", "num_envs", "batch_size", "num_minibatches",
                      "unroll_length", "num_updates_per_batch", "num_eval_envs"):  # fmt: skip
-            _integer(self, name, 1)
-        _integer(self, "seed", 0)
-        _integer(self, "interface_episodes", 0)
-        _integer(self, "num_evals", 2)
-        _integer(self, "max_obstacles", 0)
+            configs.at_least(self, name, 1)
+        configs.at_least(self, "seed", 0)
+        configs.at_least(self, "interface_episodes", 0)
+        configs.at_least(self, "num_evals", 2)
+        configs.at_least(self, "max_obstacles", 0)
         for name in ("success_radius", "goal_radius", "raw_action_scale", "learning_rate",
                      "clipping_epsilon", "max_grad_norm", "reward_scaling"):  # fmt: skip
             _real(self, name, lambda v: v > 0, "> 0")
@@ -128,13 +127,7 @@ class RLConfig:
         return registry.get(self.robot).rl().PHYSICS_STEPS_PER_ENV_STEP
 
     def to_json(self) -> str:
-        return json.dumps(dataclasses.asdict(self), indent=2, sort_keys=True)
-
-
-def _integer(config, name: str, low: int) -> None:
-    value = getattr(config, name)
-    if not isinstance(value, int) or isinstance(value, bool) or value < low:
-        raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+        return configs.to_json(self)
 
 
 def _real(config, name: str, ok, text: str) -> None:

@@ -5,7 +5,6 @@ minutes on a 2-core CPU) and ``paper`` (the paper's data sizes, for one GPU).
 """
 
 import dataclasses
-import json
 from typing import Literal
 
 from mjx_affordance import configs, gradients
@@ -207,7 +206,7 @@ class HexapodConfig:
         return HC.SENSOR_SIZE + (HC.VELOCITY_SIZE if self.sensor_velocity else 0)
 
     def to_json(self) -> str:
-        return json.dumps(dataclasses.asdict(self), indent=2, sort_keys=True)
+        return configs.to_json(self)
 
 
 PRESETS = {

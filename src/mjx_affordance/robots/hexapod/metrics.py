@@ -26,7 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_affordance import grid, losses, viz
+from mjx_affordance import grid, losses
 from mjx_affordance.algorithm import evaluate as evaluation
 from mjx_affordance.robots.hexapod import constants as C
 from mjx_affordance.robots.hexapod import control, dynamics, env, figures, learner, sim, walk
@@ -131,11 +131,8 @@ def evaluate(out: pathlib.Path, config: HexapodConfig, stages, state: dict, hist
         arrays["walk_path"], arrays["targets"], arrays["actual"], side, out / "walks.png"
     )
     figures.hexapod_gaits_video(arrays["qpos"], out / "gaits.gif")
-    curves = {"predicted min spacing": [], "predictor train MSE": []}
-    for h in history:
-        curves["predicted min spacing"] += h["proposer_min_spacing"]
-        curves["predictor train MSE"] += h["predictor_train_mse"]
-    viz.plot_curves(curves, out / "training_curves.png", xlabel="proposer chunks / epochs")
+    spread = ("predicted min spacing", "proposer_min_spacing")
+    evaluation.plot_training_curves(out, history, spread)
     return values
 
 

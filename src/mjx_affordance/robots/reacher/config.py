@@ -5,7 +5,6 @@ minutes on a 2-core CPU) and ``paper`` (the paper's data sizes, for one GPU).
 """
 
 import dataclasses
-import json
 from typing import Literal
 
 from mjx_affordance import configs, gradients
@@ -124,7 +123,7 @@ class ReacherConfig:
         return self.random_samples + self.cycles * self.proposer_samples_per_cycle
 
     def to_json(self) -> str:
-        return json.dumps(dataclasses.asdict(self), indent=2, sort_keys=True)
+        return configs.to_json(self)
 
 
 PRESETS = {

@@ -31,7 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_affordance import grid, losses, viz
+from mjx_affordance import grid, losses
 from mjx_affordance.algorithm import evaluate as evaluation
 from mjx_affordance.robots.reacher import constants as RC
 from mjx_affordance.robots.reacher import env, figures, learner, sim
@@ -194,11 +194,7 @@ def evaluate(out: pathlib.Path, config: ReacherConfig, stages, state: dict, hist
         (np.asarray(scenes.mocap_pos[1:]), np.asarray(scenes.active[1:])), side,
         out / "aware_vs_blind.png", config.grid_dims,
     )  # fmt: skip
-    curves = {"proposer spread": [], "predictor train MSE": []}
-    for h in history:
-        curves["proposer spread"] += h["proposer_spread"]
-        curves["predictor train MSE"] += h["predictor_train_mse"]
-    viz.plot_curves(curves, out / "training_curves.png", xlabel="proposer chunks / epochs")
+    evaluation.plot_training_curves(out, history, ("proposer spread", "proposer_spread"))
     return values
 
 
