@@ -104,6 +104,7 @@ def test_every_recorded_run_config_still_loads():
         fields = json.loads(path.read_text())
         if isinstance(fields, dict) and fields.get("robot") in ROBOTS and "grid_side" in fields:
             config = registry.config_from_json(path.read_text())
-            assert config.dynamics == "learned" and config.grid_dims == 2, path
+            for name, default in (("dynamics", "learned"), ("grid_dims", 2)):  # fields since added
+                assert name in fields or getattr(config, name) == default, path
             loaded += 1
     assert loaded >= 20

@@ -107,3 +107,14 @@ def test_an_installed_wheel_finds_the_mjcf_models(tmp_path):
     )  # fmt: skip
     assert done.returncode == 0, done.stderr[-3000:]
     assert done.stdout.split()[-2:] == ["8", "25"]
+
+
+def test_a_source_checkout_finds_the_mjcf_models(monkeypatch):
+    """With src/ on the path and the package not installed, the models come from assets/."""
+    from mjx_affordance import physics
+
+    def not_installed(name):
+        raise ModuleNotFoundError(name)
+
+    monkeypatch.setattr(physics.importlib.resources, "files", not_installed)
+    assert physics.asset_path("arm.xml") == ROOT / "assets" / "arm.xml"

@@ -13,6 +13,7 @@ the ``mjx_affordance.assets`` package data (:func:`load_mj_model`).
 import functools
 import importlib.resources
 import os
+import pathlib
 from collections.abc import Callable
 from typing import Literal
 
@@ -33,7 +34,10 @@ def asset_path(xml_name: str):
     Raises:
       FileNotFoundError: the name is not one of the packaged assets.
     """
-    folder = importlib.resources.files("mjx_affordance.assets")
+    try:
+        folder = importlib.resources.files("mjx_affordance.assets")
+    except ModuleNotFoundError:  # a source checkout on the path (PYTHONPATH=src), not installed
+        folder = pathlib.Path(__file__).resolve().parents[2] / "assets"
     path = folder / xml_name
     if not path.is_file():
         known = sorted(p.name for p in folder.iterdir() if p.name.endswith(".xml"))
