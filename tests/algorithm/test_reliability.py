@@ -477,6 +477,8 @@ def test_non_finite_values_stop_the_run_and_keep_the_last_checkpoint(
 
 
 def test_raise_if_not_finite_names_entry_stage_and_step():
+    # None in a list is no value (a chunk whose MJX updates were all skipped), not a NaN.
+    loop.raise_if_not_finite({"proposer_grad_norm": [None, 2.0], "n": [None]}, 0, "x")
     loop.raise_if_not_finite({"a": [1.0, 2.0], "b": {"c": 3}, "s": "x", "n": None}, 0, "x")
     with pytest.raises(FloatingPointError, match=r"non-finite loss\[2\] in training at stage 4"):
         loop.raise_if_not_finite({"nested": {"loss": [1.0, 2.0, math.inf]}}, 4, "training")

@@ -44,6 +44,8 @@ def raise_if_not_finite(values: dict, stage: int, what: str, where: str = "") ->
         elif isinstance(value, str | bool) or value is None:
             continue
         else:
+            if isinstance(value, list):  # None stands for no value (a chunk of skipped updates)
+                value = [v for v in value if v is not None]
             array = np.asarray(value, dtype=np.float64)
             bad = ~np.isfinite(array)
             if np.any(bad):
