@@ -15,6 +15,7 @@ from mjx_affordance.algorithm import runs
 from mjx_affordance.robots.hexapod import config as hexapod_config
 from mjx_affordance.robots.hexapod import control as hexapod_control
 from mjx_affordance.robots.hexapod import learner as hexapod_learner
+from mjx_affordance.robots.hexapod import metrics as hexapod_metrics
 from mjx_affordance.robots.hexapod import networks as hexapod_networks
 from mjx_affordance.robots.hexapod import sim as hexapod_sim
 from mjx_affordance.robots.hexapod import stages as hexapod_stages
@@ -107,10 +108,14 @@ def test_evaluate_writes_metrics_figures_and_video(full_run):
         "max_displacement", "fold_fraction", "walk_error_median", "min_spacing", "nn_spacing",
         "pred_error_median", "wall_clock_collect_s", "wall_clock_predictor_s",
         "wall_clock_proposer_s", "random_max_displacement",
-        "walk_error_median_measured_then_learned",
+        "walk_error_median_measured_then_learned", "omega_sensitivity_median",
+        "pred_final_error_median", "walk_error_median_hull", "walk_error_p90_hull",
+        "replay_spread_max",
     ):  # fmt: skip
-        assert np.isfinite(saved[key]), key
+        assert np.isfinite(saved[key]) and saved[key] >= 0, key
+    assert saved["walk_error_p90_hull"] >= saved["walk_error_median_hull"]
     config = tiny_config()
+    assert (saved["eval_omegas"], saved["hull_targets"]) == (config.eval_omegas, config.hull_targets)
     assert 1 <= saved["coverage_cells"] <= config.grid_side**2
     assert saved["walk_targets"] == config.walk_targets
     for name in ("outcome_grid.png", "walks.png", "training_curves.png"):
@@ -309,6 +314,17 @@ def test_velocity_sensors_run_end_to_end(tmp_path):
     assert walk["path"].shape == (1, config.horizon + 1, 2) and np.isfinite(walk["error"]).all()
 
 
+def test_hull_targets_are_inside_the_hull_and_fixed_by_the_key():
+    square = np.array([[0, 0], [2, 0], [2, 1], [0, 1], [1, 0.5]], np.float32)
+    key = jax.random.key(3)
+    targets = hexapod_metrics.hull_targets(key, square, 50)
+    assert targets.shape == (50, 2)
+    assert (targets >= 0).all() and (targets[:, 0] <= 2).all() and (targets[:, 1] <= 1).all()
+    np.testing.assert_array_equal(targets, hexapod_metrics.hull_targets(key, square, 50))
+    triangle = np.array([[0, 0], [1, 0], [0, 1]], np.float32)  # half its bounding box
+    assert (hexapod_metrics.hull_targets(key, triangle, 200).sum(axis=1) <= 1 + 1e-6).all()
+
+
 @pytest.mark.parametrize(
     "field, value, message",
     [
@@ -324,6 +340,8 @@ def test_velocity_sensors_run_end_to_end(tmp_path):
         ("walk_replan", "jump", "walk_replan must be one of"),
         ("walk_sigma", "keep", "walk_sigma must be one of"),
         ("sensor_velocity", 1, "sensor_velocity must be a bool"),
+        ("eval_omegas", 0, "eval_omegas must be an integer >= 1"),
+        ("sensitivity_step", 0.0, "sensitivity_step must be"),
     ],
 )
 def test_bad_hexapod_config_values_fail_with_the_field_name(field, value, message):

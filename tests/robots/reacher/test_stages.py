@@ -142,9 +142,15 @@ def test_evaluate_writes_metrics_and_figures(full_run):
         "predictor_test_mse", "reach_error_rel_median_free", "aware_min_spacing",
         "blind_min_spacing", "aware_coverage", "blind_coverage", "free_fold_fraction",
         "wall_clock_collect_s", "wall_clock_predictor_s", "wall_clock_proposer_s",
+        "policy_reach_error_median_free", "policy_reach_error_rel_median_obstacles",
     ):  # fmt: skip
         assert np.isfinite(saved[key]), key
     assert saved == json.loads(json.dumps(values))
+    config, _, _ = runs.load_run(out)  # free targets, then at least one per obstacle scene
+    per_scene = max(1, config.eval_policy_targets // config.eval_scenes)
+    expected = config.eval_policy_targets + per_scene * config.eval_scenes
+    assert saved["policy_reach_targets"] == expected
+    assert 0 < saved["reach_radius_median"] < 8
     for name in ("outcome_grid_free.png", "aware_vs_blind.png", "training_curves.png"):
         assert (out / name).stat().st_size > 1000
 

@@ -128,6 +128,12 @@ class HexapodConfig:
     # the paper and quick presets carry.
     walk_sigma: WalkSigma = "reset"
     coverage_cell: float = 1.0  # side of the plane cells counted by the "unique cells" coverage
+    # Held-out evaluation (metrics.heldout_metrics), from a key of its own: random omegas for the
+    # map's sensitivity and the predictor's error, targets uniform over the actual grid's convex
+    # hull for the learned planner, and the omega step of the sensitivity.
+    eval_omegas: int = 256
+    hull_targets: int = 96
+    sensitivity_step: float = 0.01
     checkpoint_keep: int = 2
 
     def validate(self) -> "HexapodConfig":
@@ -144,6 +150,9 @@ class HexapodConfig:
             "checkpoint_keep", "max_cycles",
         ):  # fmt: skip
             configs.at_least(self, name, 1)
+        for name in ("eval_omegas", "hull_targets"):
+            configs.at_least(self, name, 1)
+        configs.in_range(self, "sensitivity_step", 0.0, strict=True)
         for name in ("proposer_playouts_per_cycle", "walk_playouts_per_cycle", "predictor_epochs",
                      "proposer_steps", "min_cycles"):  # fmt: skip
             configs.at_least(self, name, 0)
@@ -240,6 +249,8 @@ PRESETS = {
         proposer_steps=300,
         proposer_lr=1e-3,
         walk_targets=4,
+        eval_omegas=32,
+        hull_targets=8,
     ),
 }
 
@@ -263,4 +274,6 @@ PRESETS["tiny"] = dataclasses.replace(  # the tests' size; the original's 24 sen
     test_size=8,
     proposer_steps=100,
     walk_targets=2,
+    eval_omegas=8,
+    hull_targets=2,
 )

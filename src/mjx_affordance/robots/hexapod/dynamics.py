@@ -43,6 +43,7 @@ def imagine_grid(
     start: jax.Array,
     horizon: int,
     raw_sigma: jax.Array | None = None,
+    omegas: jax.Array | None = None,
 ) -> tuple[jax.Array, jax.Array, jax.Array]:
     """Every grid point's imagined policy from ONE start (the original's ``generate``).
 
@@ -58,14 +59,17 @@ def imagine_grid(
       horizon: T, time points (static).
       raw_sigma: [24] the predictor's raw sigma at ``start``; default
         ``networks.INITIAL_RAW_SIGMA``, where every training unroll starts (the rest state).
+      omegas: [G, 2] the control points to imagine; default the model's grid.
 
     Returns:
       (actions [G, T, 36], means [G, T, 24], raw_sigmas [G, T, 24]).
     """
     if raw_sigma is None:
         raw_sigma = jnp.full_like(start, networks.INITIAL_RAW_SIGMA)
+    if omegas is None:
+        omegas = model.grid
     return jax.vmap(_imagine_one, in_axes=(None, None, None, None, 0, None))(
-        model, params, start, raw_sigma, model.grid, horizon
+        model, params, start, raw_sigma, omegas, horizon
     )
 
 

@@ -17,6 +17,22 @@ robot's radius is 2, its body's 1):
   same walks with control.py's ``measured_then_learned`` planner: the actual map's omega
   (measured from rest on a lattice of cells half the grid's) held for all time points but the
   last, which the learned planner re-plans.
+
+Held-out keys (:func:`heldout_metrics`; omegas and targets from a key of their own, apart from
+training's and the keys above):
+
+- ``omega_sensitivity_median``: median |displacement(omega + d) - displacement(omega)| over
+  ``eval_omegas`` random omegas and random directions d with |d| = ``sensitivity_step``: how
+  smooth the TRUE map from omega to outcome is (the grid's spacing is 2 / (k - 1)).
+- ``replay_spread_max``: the largest change of a grid cell's final displacement when the grid is
+  replayed inside another batch of worlds (with the sensitivity's omegas). Not 0 even on the
+  CPU with C MuJoCo: the proposer's actions in a batch of another size differ in their last bits
+  (9e-8 on a ``quick`` run), which the gaits amplify (0.04 units there); a GPU's nondeterministic
+  reductions add their own.
+- ``pred_final_error_median``: median distance between the predictor's imagined final
+  displacement and the true one at those random omegas (fresh playouts of the proposer).
+- ``walk_error_median_hull`` / ``walk_error_p90_hull``: the learned planner's distance to
+  ``hull_targets`` targets uniform over the actual grid's convex hull.
 """
 
 import pathlib
@@ -29,10 +45,19 @@ import numpy as np
 from mjx_affordance import grid, losses
 from mjx_affordance.algorithm import evaluate as evaluation
 from mjx_affordance.robots.hexapod import constants as C
-from mjx_affordance.robots.hexapod import control, dynamics, env, figures, learner, sim, walk
+from mjx_affordance.robots.hexapod import (
+    control,
+    dynamics,
+    env,
+    figures,
+    learner,
+    sim,
+    walk,
+)
 from mjx_affordance.robots.hexapod.config import HexapodConfig
 
 _EVAL_STREAM = 999_999  # fold_in index of the held-out scenes (training uses 0..cycles+1)
+_HELDOUT_STREAM = 888_888  # fold_in index of heldout_metrics' omegas and targets
 
 
 def _spacing(points: np.ndarray) -> dict:
@@ -105,6 +130,55 @@ def evaluate_hexapod(
     return metrics, arrays
 
 
+def hull_targets(key: jax.Array, points: np.ndarray, n: int) -> np.ndarray:
+    """``n`` targets [n, 2] uniform over the convex hull of ``points`` [G, 2] (rejection
+    sampling from the hull's bounding box)."""
+    from scipy.spatial import Delaunay
+
+    hull = Delaunay(points)
+    low, high = points.min(axis=0), points.max(axis=0)
+    found, draw = [], 0
+    while sum(len(f) for f in found) < n:
+        candidates = np.asarray(jax.random.uniform(jax.random.fold_in(key, draw), (4 * n, 2)))
+        candidates = low + candidates * (high - low)
+        found.append(candidates[hull.find_simplex(candidates) >= 0])
+        draw += 1
+    return np.concatenate(found)[:n].astype(np.float32)
+
+
+def heldout_metrics(config: HexapodConfig, model, params: dict, simulator, actual) -> dict:
+    """The held-out keys (module docstring) of a run's parameters, on the TRUE simulator.
+
+    ``actual`` [G, 2] is the grid's true outcome (``simulator.grid_outcomes``).
+    """
+    key = jax.random.fold_in(jax.random.key(config.seed), _HELDOUT_STREAM)
+    omega_key, direction_key, target_key = jax.random.split(key, 3)
+    n, horizon = config.eval_omegas, config.horizon
+    inside = 1.0 - config.sensitivity_step  # omega and its neighbour both in [-1, 1]^2
+    omegas = jax.random.uniform(omega_key, (n, 2), minval=-inside, maxval=inside)
+    direction = jax.random.normal(direction_key, (n, 2))
+    step = config.sensitivity_step * direction / jnp.linalg.norm(direction, axis=-1, keepdims=True)
+    # One batch: the omegas, their neighbours and the grid again (its cells in another batch).
+    batch = jnp.concatenate([omegas, omegas + step, simulator.grid])
+    reached = np.asarray(simulator.omega_outcomes(params["proposer"], batch, horizon))
+    here, there, replay = reached[:n], reached[n : 2 * n], reached[2 * n :]
+    rest = jnp.asarray(simulator.start_state)
+    start = env.relative_sensors(rest, rest)
+    imagine = jax.jit(lambda p, o: dynamics.imagine_grid(model, p, start, horizon, omegas=o)[1])
+    predicted = np.asarray(learner.displacement(imagine(params, omegas)[:, -1], start))
+    targets = hull_targets(target_key, np.asarray(actual), config.hull_targets)
+    walked = walk.walk_to_targets(config, model, params, simulator, jnp.asarray(targets))
+    return {
+        "omega_sensitivity_median": float(np.median(np.linalg.norm(there - here, axis=-1))),
+        "replay_spread_max": float(np.max(np.linalg.norm(replay - np.asarray(actual), axis=-1))),
+        "pred_final_error_median": float(np.median(np.linalg.norm(predicted - here, axis=-1))),
+        "walk_error_median_hull": float(np.median(walked["error"])),
+        "walk_error_p90_hull": float(np.percentile(walked["error"], 90)),
+        "eval_omegas": int(n),
+        "hull_targets": int(config.hull_targets),
+    }
+
+
 def evaluate(out: pathlib.Path, config: HexapodConfig, stages, state: dict, history: list) -> dict:
     """The run's metrics (module docstring) and its figures in ``out`` (``types.Robot.evaluate``):
     ``outcome_grid.png``, ``walks.png``, ``gaits.gif``, ``training_curves.png``."""
@@ -112,6 +186,7 @@ def evaluate(out: pathlib.Path, config: HexapodConfig, stages, state: dict, hist
     simulator = sim.make_simulator(config, model.nets.proposer.apply, model.grid)
     start = time.perf_counter()
     values, arrays = evaluate_hexapod(config, model, state["params"], simulator)
+    values.update(heldout_metrics(config, model, state["params"], simulator, arrays["actual"]))
     eval_s = time.perf_counter() - start
     last = history[-1]
     for name in ("predictor_test_mse", "agreement", "regulariser_on"):

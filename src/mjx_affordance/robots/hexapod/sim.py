@@ -338,6 +338,14 @@ class Simulator:
             "qpos": qpos,
         }
 
+    def omega_outcomes(self, proposer_params: Params, omegas: jax.Array, horizon: int) -> jax.Array:
+        """The final in-plane displacements [W, 2] of the policies at any omegas [W, 2], closed
+        loop on the true state from rest for ``horizon`` time points, without noise (the grid's
+        :meth:`grid_outcomes` at other control points)."""
+        noises = jnp.zeros((omegas.shape[0], horizon, C.ACTION_SIZE), jnp.float32)
+        _, _, qpos = self._closed_loop(proposer_params, omegas, noises)
+        return qpos[:, -1, :2] - self.start_xy
+
     def policy_actions(self, proposer_params: Params, states: jax.Array, omegas: jax.Array):
         """Noise-free closed-loop actions [W, 36] from ABSOLUTE states [W, 24] (the proposer
         sees xy relative to the rest state) at control points omegas [W, 2]."""

@@ -67,6 +67,10 @@ class ReacherConfig:
     eval_scenes: int = 100
     eval_reference_actions: int = 1024  # random actions per scene: the reachable-set reference
     eval_reach_targets: int = 64  # random reachable targets per scene for the reach error
+    # Targets of the policy reach error (metrics.policy_reach): the true tips of the proposer's
+    # policies at random omegas, this many in the free scene and as many spread over the
+    # obstacle scenes (at least one per scene).
+    eval_policy_targets: int = 1024
     coverage_radius: float = 1.0  # a reference tip is covered if a grid tip is this close (~ half
     # the spacing of 81 points spread evenly over the reachable dome, area ~ 2 pi 6^2)
     checkpoint_keep: int = 2
@@ -78,7 +82,7 @@ class ReacherConfig:
         for name in (
             "random_samples", "collect_batch", "test_size", "encoder_hidden", "proposer_hidden",
             "predictor_batch", "proposer_batch", "eval_scenes", "eval_reference_actions",
-            "eval_reach_targets", "checkpoint_keep",
+            "eval_reach_targets", "eval_policy_targets", "checkpoint_keep",
         ):  # fmt: skip
             configs.at_least(self, name, 1)
         for name in ("cycles", "proposer_samples_per_cycle", "proposer_steps", "predictor_epochs"):
@@ -149,6 +153,7 @@ PRESETS = {
         eval_scenes=8,
         eval_reference_actions=256,
         eval_reach_targets=16,
+        eval_policy_targets=256,
     ),
 }
 
@@ -173,4 +178,5 @@ PRESETS["tiny"] = dataclasses.replace(
     eval_scenes=2,
     eval_reference_actions=40,
     eval_reach_targets=4,
+    eval_policy_targets=8,
 )

@@ -22,6 +22,16 @@ Keys of :func:`evaluate_reacher` (lengths in world units; the arm's reach is 8):
   ``span_reach_error_median_obstacles``: the reach error on targets inside the interface's span
   (the actual grid's surface at random omegas): how well interpolating omega reaches what the grid
   claims.
+
+Held-out keys of :func:`policy_reach` (omegas from a key of their own): targets are the TRUE tips
+of the proposer's policies at random continuous omegas, reachable by construction, inverted on the
+actual grid and played out:
+
+- ``policy_reach_error_median_free`` / ``..._obstacles``: median distance to those targets in the
+  free scene (``eval_policy_targets`` omegas) and over the obstacle scenes (as many, spread).
+- ``reach_radius_median``: median distance of the free scene's reference tips (random actions)
+  from the first pivot: the measured radius of the reachable dome.
+- ``policy_reach_error_rel_median_free`` / ``..._obstacles``: the same over that radius.
 """
 
 import pathlib
@@ -38,6 +48,7 @@ from mjx_affordance.robots.reacher import env, figures, learner, sim
 from mjx_affordance.robots.reacher.config import ReacherConfig
 
 _EVAL_STREAM = 999_999  # fold_in index of the held-out scenes (training uses 0..cycles+1)
+_POLICY_STREAM = 888_888  # fold_in index of policy_reach's omegas
 
 
 def _grid_stats(
@@ -158,6 +169,13 @@ def evaluate_reacher(
         wins = aware[name][1:] > blind[name][1:]
         metrics[f"aware_beats_blind_{name}"] = float(np.mean(wins))
     metrics["eval_scenes"] = n_scenes
+    radius = float(np.median(np.linalg.norm(np.asarray(ref_tips[0]) - RC.FIRST_PIVOT, axis=-1)))
+    metrics.update(policy_reach(config, model, params, simulator, scenes, images, aware_tips))
+    metrics["reach_radius_median"] = radius
+    for name in ("free", "obstacles"):
+        metrics[f"policy_reach_error_rel_median_{name}"] = (
+            metrics[f"policy_reach_error_median_{name}"] / radius
+        )
     arrays = {
         "scenes": jax.device_get(scenes),
         "aware_tips": np.asarray(aware_tips),
@@ -166,6 +184,36 @@ def evaluate_reacher(
         "reference_tips": np.asarray(ref_tips),
     }
     return metrics, arrays
+
+
+def policy_reach(config, model, params, simulator, scenes, images, aware_tips) -> dict:
+    """``policy_reach_error_median_free`` / ``..._obstacles`` (module docstring) over scenes [S]
+    (scene 0 free) with their images [S, 24, 24] and actual grid tips [S, G, 3]."""
+    n_free, n_obstacle_scenes = config.eval_policy_targets, config.eval_scenes
+    per_scene = max(1, n_free // n_obstacle_scenes)
+    scene = np.concatenate(
+        [np.zeros(n_free, np.int32), np.repeat(np.arange(1, n_obstacle_scenes + 1), per_scene)]
+    )
+    key = jax.random.fold_in(jax.random.key(config.seed), _POLICY_STREAM)
+    omegas = jax.random.uniform(key, (len(scene), config.grid_dims), minval=-1, maxval=1)
+    encoder = jax.lax.stop_gradient(params["predictor"])
+    feats = jax.jit(jax.vmap(lambda i: learner.features(model, encoder, i)))(images)[scene]
+    act = jax.jit(jax.vmap(model.nets.proposer.apply, (None, 0, 0)))
+    played = jax.tree.map(lambda x: x[scene], scenes)
+    targets = simulator.outcomes(played, act(params["proposer"], feats, omegas))[:, learner.TIP]
+    invert = jax.vmap(
+        lambda t, o: grid.omega_for_target(
+            o, t, config.grid_side, symmetric=config.symmetric_grid, dims=config.grid_dims
+        )
+    )
+    omega = jax.jit(invert)(targets, jnp.asarray(aware_tips)[scene])
+    reached = simulator.outcomes(played, act(params["proposer"], feats, omega))[:, learner.TIP]
+    errors = np.asarray(jnp.linalg.norm(reached - targets, axis=-1))
+    return {
+        "policy_reach_error_median_free": float(np.median(errors[:n_free])),
+        "policy_reach_error_median_obstacles": float(np.median(errors[n_free:])),
+        "policy_reach_targets": int(len(scene)),
+    }
 
 
 def evaluate(out: pathlib.Path, config: ReacherConfig, stages, state: dict, history: list) -> dict:
