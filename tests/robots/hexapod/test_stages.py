@@ -115,7 +115,10 @@ def test_evaluate_writes_metrics_figures_and_video(full_run):
         assert np.isfinite(saved[key]) and saved[key] >= 0, key
     assert saved["walk_error_p90_hull"] >= saved["walk_error_median_hull"]
     config = tiny_config()
-    assert (saved["eval_omegas"], saved["hull_targets"]) == (config.eval_omegas, config.hull_targets)
+    assert (saved["eval_omegas"], saved["hull_targets"]) == (
+        config.eval_omegas,
+        config.hull_targets,
+    )
     assert 1 <= saved["coverage_cells"] <= config.grid_side**2
     assert saved["walk_targets"] == config.walk_targets
     for name in ("outcome_grid.png", "walks.png", "training_curves.png"):
