@@ -76,7 +76,7 @@ def test_every_robot_has_the_same_files():
     robots = [p for p in (PACKAGE / "robots").iterdir() if (p / "__init__.py").is_file()]
     expected = {"__init__.py", "config.py", "constants.py", "env.py", "networks.py", "learner.py",
                 "dataset.py", "sim.py", "dynamics.py", "stages.py", "metrics.py", "figures.py",
-                "rl_env.py"}  # fmt: skip
+                "affordances.py", "rl_env.py"}  # fmt: skip
     for robot in robots:
         assert expected <= {p.name for p in robot.glob("*.py")}, robot.name
 

@@ -323,3 +323,17 @@ def fold_fraction(outcomes: jax.Array, side: int, dims: int = 2) -> jax.Array:
     majority = jnp.where(positive >= negative, 1.0, -1.0)
     folded = self_intersecting | (orientation != majority)
     return jnp.mean(folded.astype(jnp.float32))
+
+
+def as_points(values, size: int, name: str = "targets") -> tuple[np.ndarray, bool]:
+    """``values`` ([size] or [N, size], finite) as float32 [N, size], and whether one was given.
+
+    Raises:
+      ValueError: naming ``name`` and the bad shape or value.
+    """
+    points = np.asarray(values, np.float32)
+    if points.ndim not in (1, 2) or points.shape[-1] != size:
+        raise ValueError(f"{name} must be [{size}] or [N, {size}], got shape {points.shape}")
+    if not np.all(np.isfinite(points)):
+        raise ValueError(f"{name} must be finite, got {values!r}")
+    return points.reshape(-1, size), points.ndim == 1

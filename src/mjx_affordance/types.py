@@ -2,9 +2,10 @@
 
 A robot is one folder, ``robots/<name>/``, with the same file names in each (``config.py``,
 ``env.py``, ``networks.py``, ``learner.py``, ``sim.py``, ``dynamics.py``, ``stages.py``,
-``metrics.py``, ``rl_env.py``); its ``__init__.py`` defines a :class:`Robot` and ``registry.py``
-maps its name to it. Everything generic (the Algorithm-1 loop, checkpoints, evaluation, the CLI,
-the ablation sweep, RL) reaches a robot only through these two interfaces.
+``metrics.py``, ``affordances.py``, ``rl_env.py``); its ``__init__.py`` defines a :class:`Robot`
+and ``registry.py`` maps its name to it. Everything generic (the Algorithm-1 loop, checkpoints,
+evaluation, the CLI, the ablation sweep, RL, ``mjx_affordance.Run``) reaches a robot only through
+these interfaces (:class:`Robot`, its :class:`Stages` and its trained :class:`Affordances`).
 
 Shapes: G grid points (k**n), D the target space's dimension (the reacher's tip: 3; the hexapod's
 in-plane displacement: 2).
@@ -47,6 +48,73 @@ class Rollout(Protocol):
     """
 
     def __call__(self, model: Any, params: dict, context: Any) -> GridRollout: ...
+
+
+class OutcomeGrid(NamedTuple):
+    """A trained grid's outcomes in one context (``Affordances.outcome_grid``).
+
+    Attributes:
+      omegas: [G, n] the grid's control points.
+      actual: [G, D] their outcomes on the TRUE simulator.
+      predicted: [G, D] the predictor's outcomes of the same policies.
+    """
+
+    omegas: jax.Array
+    actual: jax.Array
+    predicted: jax.Array
+
+
+class Reached(NamedTuple):
+    """Where the policies picked for targets went (``Affordances.reach`` and ``walk``); a
+    leading [N] axis where [N, D] targets were given, none for one target [D].
+
+    Attributes:
+      omega: [..., n] the control point each policy ran at (a walk's first: see ``omegas``).
+      reached: [..., D] the TRUE outcome.
+      error: [...] its distance to the target.
+      path: [..., T + 1, D] a walk's outcome after each time point (None for a reach).
+      omegas: [..., T, n] a walk's omega at each time point (None for a reach).
+    """
+
+    omega: jax.Array
+    reached: jax.Array
+    error: jax.Array
+    path: jax.Array | None = None
+    omegas: jax.Array | None = None
+
+
+class Affordances(abc.ABC):
+    """A trained run's control space as a user drives it (``mjx_affordance.Run``).
+
+    ``targets`` are [D] or [N, D] points of the target space; ``scene`` is the robot's context
+    of a reach (the reacher: an ``env.Scene``; None: its default, e.g. the obstacle-free scene);
+    a method that does not apply to the robot raises ValueError saying what to use instead.
+    """
+
+    @abc.abstractmethod
+    def outcome_grid(self, scene=None) -> OutcomeGrid:
+        """The grid's actual and predicted outcomes in ``scene``."""
+
+    @abc.abstractmethod
+    def omega_for(self, targets, scene=None) -> jax.Array:
+        """The control points [..., n] whose interpolated actual outcomes are the targets (the
+        inverse map of the actual outcome grid)."""
+
+    @abc.abstractmethod
+    def reach(self, targets, scene=None) -> Reached:
+        """Plays the policy at :meth:`omega_for` of each target on the TRUE simulator."""
+
+    @abc.abstractmethod
+    def policy(self, omegas, context=None) -> jax.Array:
+        """The proposer's actions at control points [..., n] in ``context`` (the reacher: a
+        scene; the hexapod: its true state)."""
+
+    def walk(self, targets, **options) -> Reached:
+        """A controller that re-plans omega along the way (robots with time points)."""
+        raise ValueError(
+            f"{type(self).__name__} has no walking controller: use reach(targets) (one omega "
+            "per target, interpolated on the actual grid)"
+        )
 
 
 ProgressFn = Callable[..., None]  # ``progress.set_postfix(**values)``, tqdm's
@@ -152,6 +220,12 @@ class Robot(abc.ABC):
     def grid_rollout(self, config: Config) -> tuple[Rollout, Any]:
         """The proposer's rollout through ``config.dynamics`` (learned, true, hybrid; the MJX
         modes with ``config.gradient``) and ONE example context to call it on."""
+
+    # ---- the trained control space for users (affordances.py) ----
+
+    def affordances(self, config: Config, stages: Stages, params: dict) -> Affordances:
+        """The control space of trained ``params`` (``mjx_affordance.Run``)."""
+        raise NotImplementedError(f"robot {self.name!r} does not implement affordances()")
 
     # ---- RL on the affordance space (rl_env.py) ----
 

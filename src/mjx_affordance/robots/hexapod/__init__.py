@@ -53,6 +53,11 @@ class Hexapod(types.Robot):
         rest = simulator.start_state
         return rollout, env.relative_sensors(rest, rest)
 
+    def affordances(self, config, stages, params: dict) -> types.Affordances:
+        from mjx_affordance.robots.hexapod import affordances
+
+        return affordances.HexapodAffordances(config, stages.model, params)
+
     def rl(self):
         from mjx_affordance.robots.hexapod import rl_env
 

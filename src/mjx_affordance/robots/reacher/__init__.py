@@ -52,6 +52,11 @@ class Reacher(types.Robot):
         image = sim.Simulator("mjx", batch=1).images(jax.tree.map(lambda x: x[None], scene))[0]
         return rollout, learner.Context(image, scene)
 
+    def affordances(self, config, stages, params: dict) -> types.Affordances:
+        from mjx_affordance.robots.reacher import affordances
+
+        return affordances.ReacherAffordances(config, stages.model, params)
+
     def rl(self):
         from mjx_affordance.robots.reacher import rl_env
 

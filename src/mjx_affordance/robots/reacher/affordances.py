@@ -1,0 +1,95 @@
+"""The reacher's trained control space for users (``mjx_affordance.Run``): grids, inverse map,
+reaches.
+
+A context is a scene (``env.Scene``, e.g. ``env.sample_scene(key)``; None: the obstacle-free
+scene). The outcome is the arm's tip (3-D, world units). Every outcome is measured on the TRUE
+simulator of the run's ``sim_backend`` (C MuJoCo on a CPU, MJX elsewhere); depth images come
+from MJX.
+"""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjx_affordance import grid, types
+from mjx_affordance.robots.reacher import env, learner, sim
+from mjx_affordance.robots.reacher.config import ReacherConfig
+
+TIP_SIZE = 3
+
+
+class ReacherAffordances(types.Affordances):
+    """The reacher's :class:`types.Affordances` of trained ``params``."""
+
+    def __init__(self, config: ReacherConfig, model: learner.ReacherModel, params: dict,
+                 batch: int = 64):  # fmt: skip
+        """``batch``: worlds per compiled MJX call (images; outcomes on the MJX backend)."""
+        self.config, self.model, self.params = config, model, params
+        self.simulator = sim.Simulator(config.sim_backend, batch)
+        self._free = None  # the obstacle-free scene's (image, actual tips), made on first use
+        encoder = jax.lax.stop_gradient(params["predictor"])
+        self._features = jax.jit(lambda image: learner.features(model, encoder, image))
+        self._act = jax.jit(jax.vmap(model.nets.proposer.apply, (None, None, 0)))
+        self._predicted = jax.jit(lambda image: learner.predicted_grid(model, params, image))
+        invert = functools.partial(
+            grid.omega_for_target, side=model.side, symmetric=model.symmetric, dims=model.dims
+        )
+        self._invert = jax.jit(jax.vmap(invert, (None, 0)))
+
+    def _context(self, scene) -> tuple[env.Scene, jax.Array]:
+        """ONE scene (None: obstacle-free) and its depth image."""
+        if scene is None:
+            scene = env.empty_scene()
+        elif not isinstance(scene, env.Scene) or np.shape(scene.mocap_pos) != (10, 3):
+            raise ValueError(
+                f"scene must be one env.Scene (mocap_pos [10, 3]) or None, got {scene!r}"
+            )
+        return scene, self.simulator.images(jax.tree.map(lambda x: x[None], scene))[0]
+
+    def _tips(self, scene: env.Scene, actions: jax.Array) -> jax.Array:
+        """TRUE tips [N, 3] of actions [N, 8] from rest in ONE scene."""
+        scenes = jax.tree.map(lambda x: jnp.repeat(x[None], actions.shape[0], 0), scene)
+        return self.simulator.outcomes(scenes, actions)[:, learner.TIP]
+
+    def _actions(self, image: jax.Array, omegas: jax.Array) -> jax.Array:
+        return self._act(self.params["proposer"], self._features(image), omegas)
+
+    def _actual(self, scene) -> tuple[env.Scene, jax.Array, jax.Array]:
+        """The scene, its image and its actual grid tips [G, 3] (the free scene's are kept)."""
+        if scene is None and self._free is not None:
+            return self._free
+        scene_, image = self._context(scene)
+        found = (scene_, image, self._tips(scene_, self._actions(image, self.model.grid)))
+        if scene is None:
+            self._free = found
+        return found
+
+    def outcome_grid(self, scene=None) -> types.OutcomeGrid:
+        scene, image, actual = self._actual(scene)
+        predicted = self._predicted(image)[:, learner.TIP]
+        return types.OutcomeGrid(self.model.grid, actual, predicted)
+
+    def omega_for(self, targets, scene=None) -> jax.Array:
+        points, single = grid.as_points(targets, TIP_SIZE)
+        omegas = self._invert(self._actual(scene)[2], jnp.asarray(points))
+        return omegas[0] if single else omegas
+
+    def reach(self, targets, scene=None) -> types.Reached:
+        points, single = grid.as_points(targets, TIP_SIZE)
+        scene, image, actual = self._actual(scene)
+        omegas = self._invert(actual, jnp.asarray(points))
+        reached = self._tips(scene, self._actions(image, omegas))
+        error = jnp.linalg.norm(reached - points, axis=-1)
+        out = types.Reached(omegas, reached, error)
+        return jax.tree.map(lambda x: x[0], out) if single else out
+
+    def policy(self, omegas, context=None) -> jax.Array:
+        """The arm's target angles [..., 8] (rad, held from rest) at control points [..., n] in
+        the scene ``context`` (None: obstacle-free)."""
+        points, single = grid.as_points(omegas, self.model.dims, "omegas")
+        cached = context is None and self._free is not None
+        image = self._free[1] if cached else self._context(context)[1]
+        actions = self._actions(image, jnp.asarray(points))
+        return actions[0] if single else actions
