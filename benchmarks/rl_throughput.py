@@ -10,16 +10,22 @@ device-time budget:
 
     device seconds ~ compile + num_timesteps / env_steps_per_s (+ evaluations) per seed
 
+Other flags set RLConfig fields of every robot's preset, as ``mjx-affordance rl ROBOT`` takes
+them (e.g. ``--num-envs 2048``; not num_seeds, num_evals or num_timesteps, which this sets).
+
 Example (repository root, on the GPU machine):
 
     python3 benchmarks/rl_throughput.py --robots reacher hexapod --out rl_throughput.json
 """
 
 import argparse
+import dataclasses
 import json
 import time
 
-from mjx_affordance import platform
+from mjx_affordance import cli, platform
+
+SET_HERE = {"robot", "num_seeds", "num_evals", "num_timesteps"}  # no flags of their own
 
 
 def measure(robot: str, spaces, preset: str, training_steps: int, overrides: dict):
@@ -49,24 +55,31 @@ def measure(robot: str, spaces, preset: str, training_steps: int, overrides: dic
         }  # fmt: skip
 
 
+def _overrides(preset, flags: list[str]) -> dict:
+    """The RLConfig fields that ``flags`` set to other values than the preset's."""
+    config = cli.config_from_flags(preset, flags, prog="rl_throughput.py", hidden=SET_HERE)
+    fields = (f.name for f in dataclasses.fields(config))
+    return {name: getattr(config, name) for name in fields
+            if getattr(config, name) != getattr(preset, name)}  # fmt: skip
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--robots", nargs="+", default=["reacher", "hexapod"])
     parser.add_argument("--spaces", nargs="+", default=["raw", "affordance"])
     parser.add_argument("--preset", default="paper")
     parser.add_argument("--training-steps", type=int, default=4)
-    parser.add_argument("--set", nargs="*", default=[], help="RLConfig overrides FIELD=VALUE")
     parser.add_argument("--out", default="rl_throughput.json")
-    args = parser.parse_args()
+    args, flags = parser.parse_known_args()
     platform.configure()
     import jax
 
     from mjx_affordance import rl
 
-    overrides = rl.parse_overrides(tuple(args.set))
     result = {"device": jax.devices()[0].device_kind, "versions": platform.versions()}
     rows = []
     for robot in args.robots:
+        overrides = _overrides(rl.rl_config(robot, args.preset), flags)
         for row in measure(robot, args.spaces, args.preset, args.training_steps, overrides):
             rows.append(row)
             print(json.dumps(row), flush=True)

@@ -1,13 +1,13 @@
-"""Configuration helpers: field validation, presets, JSON, FIELD=VALUE overrides.
+"""Configuration helpers: field validation, presets, JSON.
 
 Each robot's config (``robots/<name>/config.py``) is a frozen dataclass whose ``validate()`` uses
-these helpers and raises ValueError naming the first bad field, before anything is compiled.
+these helpers and raises ValueError naming the first bad field, before anything is compiled. The
+command line makes every field a flag (``cli.py``, tyro).
 """
 
 import dataclasses
 import json
 import math
-import typing
 from typing import Literal
 
 SpreadObjective = Literal["min", "softmin", "nn"]
@@ -74,57 +74,3 @@ def from_json(cls, robot: str, text: str):
         if dataclasses.is_dataclass(default) and isinstance(value, dict):
             fields[name] = type(default)(**value)
     return cls(**fields).validate()
-
-
-_BOOLEANS = {"1": True, "true": True, "yes": True, "0": False, "false": False, "no": False}
-
-
-def parse_value(item: str, name: str, hint, text: str):
-    """``text``, the value of the ``--set`` string ``item``, as a value of the type ``hint``: bool,
-    int, float, str, a Literal (checked by the config's ``validate``), ``X | None`` ("none") or a
-    tuple (comma-separated).
-
-    Raises:
-      ValueError: ``text`` is not of that type; the message names the field.
-    """
-    args = typing.get_args(hint)
-    if type(None) in args:
-        if text.lower() == "none":
-            return None
-        hint = next(a for a in args if a is not type(None))
-    if typing.get_origin(hint) is tuple:
-        kind = typing.get_args(hint)[0]
-        return tuple(parse_value(item, name, kind, t.strip()) for t in text.split(",") if t.strip())
-    if typing.get_origin(hint) is Literal:
-        return text
-    try:
-        return _BOOLEANS[text.lower()] if hint is bool else hint(text)
-    except (KeyError, TypeError, ValueError):
-        kind = "bool (true or false)" if hint is bool else hint.__name__
-        raise ValueError(f"bad --set {item!r}: {name} takes a {kind}, got {text!r}") from None
-
-
-def parse_overrides(items: tuple[str, ...], config_class) -> dict:
-    """``FIELD=VALUE`` strings as overrides of ``config_class``'s fields, typed by its hints;
-    ``FIELD.SUB=VALUE`` sets a field of a nested dataclass field (e.g. ``gradient.clip_norm=10``),
-    the others keeping the class default's values."""
-    hints = typing.get_type_hints(config_class)
-    defaults = {f.name: f.default for f in dataclasses.fields(config_class)}
-    nested = {name for name, value in defaults.items() if dataclasses.is_dataclass(value)}
-    out, inner = {}, {}
-    for item in items:
-        name, sep, text = item.partition("=")
-        outer, dot, sub = name.partition(".")
-        if sep and dot and outer in nested:
-            sub_hints = typing.get_type_hints(type(defaults[outer]))
-            if sub not in sub_hints:
-                raise ValueError(f"bad --set {item!r}: {outer} has the fields {sorted(sub_hints)}")
-            inner.setdefault(outer, {})[sub] = parse_value(item, name, sub_hints[sub], text)
-        elif sep and name in hints and name not in nested:
-            out[name] = parse_value(item, name, hints[name], text)
-        else:
-            allowed = sorted(set(hints) - nested) + [f"{n}.FIELD" for n in sorted(nested)]
-            raise ValueError(f"bad --set {item!r}: expected FIELD=VALUE with FIELD in {allowed}")
-    for outer, fields in inner.items():
-        out[outer] = dataclasses.replace(defaults[outer], **fields)
-    return out

@@ -14,8 +14,8 @@ from mjx_affordance import checkpoint, cli, registry
 from mjx_affordance.algorithm import runs
 
 SETTINGS = {
-    "reacher": ["cycles=0", "grid_side=3", "proposer_batch=1", "scene_pool=4", "proposer_steps=2"],
-    "hexapod": ["grid_side=2", "proposer_steps=2", "min_cycles=2", "max_cycles=2"],
+    "reacher": dict(cycles=0, grid_side=3, proposer_batch=1, scene_pool=4, proposer_steps=2),
+    "hexapod": dict(grid_side=2, proposer_steps=2, min_cycles=2, max_cycles=2),
 }
 
 
@@ -23,13 +23,12 @@ SETTINGS = {
 @pytest.mark.parametrize("robot, dynamics", [("reacher", "true"), ("hexapod", "hybrid")])
 def test_mjx_dynamics_train_resume_and_evaluate(robot, dynamics, tmp_path):
     out = tmp_path / "run"
-    overrides = dict(item.split("=") for item in SETTINGS[robot])
-    fields = {k: int(v) for k, v in overrides.items()}
-    config = registry.config(robot, "tiny", dynamics=dynamics, **fields)
+    config = registry.config(robot, "tiny", dynamics=dynamics, **SETTINGS[robot])
     runs.train(config, out, show_progress=False, max_stages=1)  # stopped after its first stage
     assert checkpoint.steps(out) == [0]
+    flags = [s for k, v in SETTINGS[robot].items() for s in ("--" + k.replace("_", "-"), str(v))]
     argv = ["train", robot, "--preset", "tiny", "--dynamics", dynamics, "--out", str(out),
-            "--resume", "--no-cache", "--set", *SETTINGS[robot]]  # fmt: skip
+            "--resume", "--no-cache", *flags]  # fmt: skip
     cli.main(argv)
     history = checkpoint.read_history(out)
     assert [h["stage"] for h in history] == list(range(len(history))) and len(history) >= 2

@@ -77,15 +77,11 @@ def test_config_checks_brax_batch_rule_and_presets():
             assert config.robot == robot
     assert rl.rl_config("hexapod").physics_steps_per_env_step == HC.N_SUBSTEPS == 200
     assert rl.rl_config("reacher").physics_steps_per_env_step == RC.N_SUBSTEPS == 100
-    overrides = rl.parse_overrides(("policy_hidden=8,8", "observe_grid=true", "seed=3"))
-    assert overrides == {"policy_hidden": (8, 8), "observe_grid": True, "seed": 3}
-    with pytest.raises(ValueError, match="num_envs takes a int"):
-        rl.parse_overrides(("num_envs=many",))
 
 
 def test_cli_reports_bad_input_before_compiling(capsys):
     with pytest.raises(SystemExit) as exit_info:
-        cli.main(["rl", "hexapod", "--preset", "tiny", "--set", "num_envs=3", "--no-cache"])
+        cli.main(["rl", "hexapod", "--preset", "tiny", "--num-envs", "3", "--no-cache"])
     assert exit_info.value.code == 2
     assert "num_envs (3)" in capsys.readouterr().err
 

@@ -5,7 +5,7 @@
 ``robots/<name>/rl_env.py``.
 """
 
-from mjx_affordance.rl.config import RLConfig, parse_overrides, rl_config
+from mjx_affordance.rl.config import RLConfig, rl_config
 from mjx_affordance.rl.train import (
     check_devices,
     interface_reference,
@@ -22,6 +22,6 @@ from mjx_affordance.rl.train import (
 
 __all__ = [
     "RLConfig", "check_devices", "interface_reference", "load_proposer", "make_envs",
-    "make_task", "needs_proposer", "obtain_proposer", "parse_overrides", "ppo_arguments",
-    "rl_config", "run", "train_seed", "untrained_proposer",
+    "make_task", "needs_proposer", "obtain_proposer", "ppo_arguments", "rl_config", "run",
+    "train_seed", "untrained_proposer",
 ]  # fmt: skip

@@ -148,11 +148,3 @@ def rl_config(robot: str, preset: str = "paper", **overrides) -> RLConfig:
     if unknown:
         raise ValueError(f"unknown RLConfig fields: {sorted(unknown)}")
     return RLConfig(robot=robot, **{**presets[preset], **overrides}).validate()
-
-
-def parse_overrides(items: tuple[str, ...]) -> dict:
-    """``FIELD=VALUE`` strings (the CLI's ``--set``) as RLConfig overrides of the right types.
-
-    Tuples are comma-separated (``policy_hidden=64,64``, ``action_spaces=raw``).
-    """
-    return configs.parse_overrides(items, RLConfig)

@@ -352,21 +352,12 @@ def test_bad_hexapod_config_values_fail_with_the_field_name(field, value, messag
         tiny_config(**{field: value})
 
 
-def test_cli_rejects_a_bad_override_before_compiling(tmp_path, capsys):
-    with pytest.raises(SystemExit):
+def test_cli_rejects_a_bad_value_before_compiling(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_info:
         cli.main(["train", "hexapod", "--preset", "tiny", "--out", str(tmp_path / "x"),
-                  "--set", "grid_side=1", "--no-cache"])  # fmt: skip
-    assert "grid_side must be an integer >= 2" in capsys.readouterr().err
+                  "--grid-side", "1", "--seed", "0", "--no-cache"])  # fmt: skip
+    assert exit_info.value.code == 2
+    assert capsys.readouterr().err.strip() == (
+        "mjx-affordance: error: grid_side must be an integer >= 2, got 1"
+    )
     assert not (tmp_path / "x").exists()
-
-
-def test_cli_keeps_every_set_option(tmp_path, capsys):
-    """``--set a --set b`` is ``--set a b``; a bad value in an earlier group still fails."""
-    argv = ["train", "--set", "a=1", "--out", "x", "--set", "b=2", "c=3"]
-    merged = ["train", "--set", "a=1", "b=2", "c=3", "--out", "x"]
-    assert cli.merge_set_options(argv) == merged
-    assert cli.merge_set_options(["train", "--out", "x"]) == ["train", "--out", "x"]
-    with pytest.raises(SystemExit):
-        cli.main(["train", "hexapod", "--preset", "tiny", "--out", str(tmp_path / "x"),
-                  "--set", "grid_side=1", "--set", "seed=0", "--no-cache"])  # fmt: skip
-    assert "grid_side must be an integer >= 2" in capsys.readouterr().err

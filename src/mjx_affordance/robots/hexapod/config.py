@@ -39,7 +39,7 @@ class HexapodConfig:
     # The control space's dimension n (k^n grid). The hexapod's walking controller, playouts and
     # RL env act on a 2-D omega, so 2 is the only value it takes for now.
     grid_dims: int = 2
-    symmetric_grid: bool = True
+    symmetric_grid: bool = True  # linspace(-1, 1, k); false: the original's 2 * arange(k) / k - 1
     horizon: int = 5  # time points of one policy (original ACTION = 5: 10 gait cycles)
     playout_length: int = 10  # time points of a recorded playout (original LEN = 10)
     # Data (original: 10 000 random playouts, then 1000 proposer playouts per cycle).
@@ -111,11 +111,11 @@ class HexapodConfig:
     sigma_alpha: float = 1.0
     sigma_form: SigmaForm = "original"
     regulariser_on_spacing: float = 1.0
-    grad_clip: float = 1.0
+    grad_clip: float = 1.0  # global norm clip of the predictor's and proposer's gradients
     # The dynamics the proposer trains through (gradients.py): "learned" (the predictor, the
     # paper), "true" (MJX's differentiable physics from the rest state) or "hybrid".
     dynamics: Dynamics = "learned"
-    gradient: gradients.GradientOptions = gradients.GradientOptions()
+    gradient: gradients.GradientOptions = gradients.GradientOptions()  # the MJX modes' gradients
     # Evaluation on the true simulator.
     walk_targets: int = 20
     # How the walking controller re-plans (control.py): "continue" the grid policies in the walk's
@@ -134,7 +134,7 @@ class HexapodConfig:
     eval_omegas: int = 256
     hull_targets: int = 96
     sensitivity_step: float = 0.01
-    checkpoint_keep: int = 2
+    checkpoint_keep: int = 2  # the latest checkpoints kept in the run directory
 
     def validate(self) -> "HexapodConfig":
         """Raises ValueError naming the first bad field and its allowed range."""

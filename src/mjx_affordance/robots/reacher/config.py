@@ -23,7 +23,7 @@ class ReacherConfig:
     # The control space's dimension n: a k^n grid of omegas in [-1, 1]^n (the paper: n = 2, any n
     # allowed; the arm's tip is 3-D, so n = 3 can pass through the reachable set).
     grid_dims: int = 2
-    symmetric_grid: bool = True
+    symmetric_grid: bool = True  # linspace(-1, 1, k); false: the original's 2 * arange(k) / k - 1
     # Data (paper: 200 000 random + 90 000 proposer samples; one random scene per sample).
     random_samples: int = 200_000
     proposer_samples_per_cycle: int = 30_000
@@ -56,13 +56,13 @@ class ReacherConfig:
     spread_objective: SpreadObjective = "min"
     smoothness_weight: float = 0.1
     softmin_temperature: float = 0.1
-    grad_clip: float = 1.0
+    grad_clip: float = 1.0  # global norm clip of the proposer's gradient
     # The dynamics the proposer trains through (gradients.py): "learned" (the predictor, the
     # paper), "true" (MJX's differentiable physics) or "hybrid" (MJX forward, the predictor's
     # Jacobians backward); the MJX modes train on scene_pool fixed scenes of the run's seed.
     dynamics: Dynamics = "learned"
-    gradient: gradients.GradientOptions = gradients.GradientOptions()
-    scene_pool: int = 256
+    gradient: gradients.GradientOptions = gradients.GradientOptions()  # the MJX modes' gradients
+    scene_pool: int = 256  # the fixed scenes the MJX modes train on
     # Evaluation on the true simulator (held-out scenes).
     eval_scenes: int = 100
     eval_reference_actions: int = 1024  # random actions per scene: the reachable-set reference
@@ -71,9 +71,10 @@ class ReacherConfig:
     # policies at random omegas, this many in the free scene and as many spread over the
     # obstacle scenes (at least one per scene).
     eval_policy_targets: int = 1024
-    coverage_radius: float = 1.0  # a reference tip is covered if a grid tip is this close (~ half
-    # the spacing of 81 points spread evenly over the reachable dome, area ~ 2 pi 6^2)
-    checkpoint_keep: int = 2
+    # A reference tip is covered if a grid tip is this close (~ half the spacing of 81 points
+    # spread evenly over the reachable dome, area ~ 2 pi 6^2).
+    coverage_radius: float = 1.0
+    checkpoint_keep: int = 2  # the latest checkpoints kept in the run directory
 
     def validate(self) -> "ReacherConfig":
         """Raises ValueError naming the first bad field and its allowed range."""
