@@ -5,8 +5,8 @@
 #
 #   records/gpu_results.sh OUT STAGE...     (from the repository root) stages, in this order:
 #     hexapod        train hexapod --preset paper (HEXAPOD_RUN, default runs/hx), evaluate, export,
-#                    walk_planners.py (the run's raw-sigma carry, then reset); HEXAPOD_SET adds
-#                    --set overrides (e.g. "seed=1")
+#                    walk_planners.py (the run's raw-sigma carry, then reset); HEXAPOD_ARGS adds
+#                    config flags (e.g. "--seed 1")
 #     reacher        train reacher --preset paper --no-evaluate (runs/reacher), export
 #     rl-reacher     rl reacher --preset paper --seeds 3 on the reacher export (runs/rl-reacher)
 #     rl-hexapod     rl hexapod --preset paper --seeds 3 on the hexapod export (runs/rl-hexapod)
@@ -42,7 +42,7 @@ hexapod_base=$(basename "$hexapod_run")
 # OUT's copy of the run: hexapod-paper, or HEXAPOD_RUN's own name
 hexapod_name=${HEXAPOD_RUN:+$hexapod_base}
 hexapod_name=${hexapod_name:-hexapod-paper}
-hexapod_set=${HEXAPOD_SET:+--set $HEXAPOD_SET}
+hexapod_set=${HEXAPOD_ARGS:-}
 hexapod_export=${HEXAPOD_EXPORT:-$hexapod_run-export}
 reacher_export=${REACHER_EXPORT:-runs/reacher-export}
 reacher_steps=${RL_REACHER_STEPS:-491520}
@@ -76,7 +76,7 @@ resume_if_run() {  # DIR: "--resume" if DIR holds results to continue (its run.j
 rl_cli() {  # ROBOT EXPORT STEPS OUT ARG...: rl ROBOT --preset paper --seeds 3 into OUT, with ARG...
     # shellcheck disable=SC2046  # resume_if_run: no word or one
     $mj rl "$1" --run "$2" --preset paper --seeds 3 $(resume_if_run "$4") \
-        --set num_timesteps="$3" "${@:5}" --out "$4"
+        --num-timesteps "$3" "${@:5}" --out "$4"
 }
 
 rl_runs() {  # ROBOT EXPORT STEPS: rl into runs/rl-ROBOT

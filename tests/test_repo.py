@@ -78,13 +78,13 @@ def test_gpu_results_script_does_not_evaluate_an_evaluated_run_again(tmp_path):
     assert train_call().endswith("--out runs/hx --resume --evaluate")
     (tmp_path / "runs" / "hx" / "metrics.json").write_text("{}")
     assert train_call().endswith("--resume --no-evaluate")
-    # Another run directory, with --set overrides (a second seed, say), copied under its name.
-    env.update(HEXAPOD_RUN="runs/hx-s1", HEXAPOD_SET="seed=1 fold_tolerance=0.1")
+    # Another run directory, with config flags (a second seed, say), copied under its name.
+    env.update(HEXAPOD_RUN="runs/hx-s1", HEXAPOD_ARGS="--seed 1 --fold-tolerance 0.1")
     (tmp_path / "runs" / "hx-s1").mkdir()
     (tmp_path / "runs" / "hx-s1" / "run.json").write_text("{}")
     (tmp_path / "runs" / "hx-s1" / "config.json").write_text("{}")
     line = train_call()
-    assert line.endswith("--out runs/hx-s1 --resume --evaluate --set seed=1 fold_tolerance=0.1")
+    assert line.endswith("--out runs/hx-s1 --resume --evaluate --seed 1 --fold-tolerance 0.1")
     assert (tmp_path / "out" / "hx-s1" / "config.json").exists()
 
 
@@ -125,7 +125,7 @@ def test_gpu_results_script_trains_the_two_action_spaces_side_by_side(tmp_path, 
     arms = [c.split("--action-space ")[-1] for c in rl_calls if "--action-space" in c]
     raw, affordance = "raw --out runs/rl-reacher-raw", "affordance --out runs/rl-reacher"
     assert sorted(arms) == [affordance] + [raw] * (2 if early else 1), rl_calls
-    assert rl_calls[-1].endswith("--set num_timesteps=491520 --out runs/rl-reacher")
+    assert rl_calls[-1].endswith("--num-timesteps 491520 --out runs/rl-reacher")
     # --resume only where results exist (the fake writes no marker: never here)
     assert not any("--resume" in c for c in rl_calls)
     joined = json.loads((tmp_path / "out" / "rl-reacher" / "history.json").read_text())
