@@ -195,7 +195,7 @@ def delete_owned(out: pathlib.Path, kind_: str) -> None:
     out = pathlib.Path(out)
     for name in OWNED[kind_]:
         stem, dot, suffix = name.rpartition(".")
-        partial = f"{stem}.tmp.{suffix}" if dot else f"{name}.tmp"  # viz's videos
+        partial = f"{stem}.tmp.{suffix}" if dot else f"{name}.tmp"  # video.py's videos
         for path in (out / name, out / f"{name}.tmp", out / partial):
             if path.is_dir() and not path.is_symlink():
                 shutil.rmtree(path)

@@ -44,22 +44,28 @@ def table(summary: dict) -> str:
     return "\n".join(rows)
 
 
+@viz.styled
 def plot(per_mode: dict[str, list[dict]], key: str, path: pathlib.Path) -> pathlib.Path:
-    """The true ``key`` (e.g. the grid's min spacing) of every run against its physics steps and
-    its wall-clock, one colour per mode (a point per seed, a cross at the mode's mean)."""
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    """The true ``key`` (the robot's first summary key: the grid's true spread, a length) of every
+    run against its physics steps and its wall-clock, one colour per mode (a point per seed, a
+    cross at the mode's mean)."""
+    fig, axes = viz.figure(1, 2)
+    panels = {"physics_steps": axes[0, 0], "wall_clock_s": axes[0, 1]}
     for mode, runs in per_mode.items():
         y = np.asarray([r.get(key, np.nan) for r in runs], np.float64)
-        panels = ((axes[0], "physics_steps", "physics steps (training)"),
-                  (axes[1], "wall_clock_s", "wall-clock of the run, s"))  # fmt: skip
-        for ax, x_key, label in panels:
+        for x_key, ax in panels.items():
             x = np.asarray([r.get(x_key, np.nan) for r in runs], np.float64)
-            (points,) = ax.plot(x, y, "o", alpha=0.6, label=f"{mode} ({len(runs)} seeds)")
+            (points,) = ax.plot(x, y, "o", alpha=0.6, label=f"{mode} dynamics ({len(runs)} seeds)")
             ax.plot(np.nanmean(x), np.nanmean(y), "x", color=points.get_color(), markersize=10)
-            ax.set(xlabel=label, ylabel=f"{key} (true simulator)")
-    axes[0].set_xscale("symlog")
-    axes[0].legend()
+    steps = np.asarray([r.get("physics_steps", np.nan) for rs in per_mode.values() for r in rs])
+    log = viz.spans_decades(steps[steps > 0])  # symlog: 0 physics steps stay on the axis
+    if log:
+        axes[0, 0].set_xscale("symlog")
+    y_label = f"{key} ({viz.LENGTH})"
+    steps_label = "physics steps of training" + (", symlog scale" if log else "")
+    viz.label(axes[0, 0], steps_label, y_label, f"true {key} against physics steps")
+    viz.label(axes[0, 1], "wall-clock of the run (s)", y_label, f"true {key} against wall-clock")
     fig.suptitle("learned, true and hybrid dynamics: the grid's true spread and its cost")
+    mean = viz.proxy("mean over seeds", ls="", marker="x", markersize=8)
+    viz.figure_legend(fig, extra=[mean])
     return viz.save(fig, path)

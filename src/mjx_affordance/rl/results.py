@@ -12,11 +12,12 @@ import pathlib
 
 import numpy as np
 
-from mjx_affordance import rundir
+from mjx_affordance import rundir, viz
 
 # Fields a resumed run may change: it adds action spaces or seeds to the same experiment.
 # (interface_episodes sizes only the interface reference, computed again when it changes.)
 _RESUMABLE = ("action_spaces", "num_seeds", "interface_episodes")
+_COLOURS = {"raw": "tab:grey", "affordance": "tab:blue"}  # each action space its colour
 
 
 def check_out(
@@ -135,29 +136,31 @@ def summarise(runs: list[dict], target: float) -> dict:
     }
 
 
+@viz.styled
 def plot_learning_curves(history: dict, path: pathlib.Path, target: float) -> pathlib.Path:
-    """Success rate and return against physics steps, mean and range over seeds per action space."""
-    from matplotlib.figure import Figure  # no pyplot: no backend or global state is touched
-
-    fig = Figure(figsize=(10, 3.8))
-    axes = fig.subplots(1, 2)
-    for (space, runs), colour in zip(history.items(), ("tab:grey", "tab:blue"), strict=False):
+    """Success rate and return against physics steps per action space: the mean over seeds, and
+    their range (min to max) where there are several."""
+    fig, axes = viz.figure(1, 2)
+    axes = axes[0]
+    for space, runs in history.items():
+        colour = _COLOURS.get(space, "tab:green")
         steps = np.asarray(runs[0]["physics_steps"], float)
         for ax, key in zip(axes, ("success_rate", "return"), strict=True):
             values = np.asarray([r[key] for r in runs])
             seeds = f"{len(runs)} seed{'s' * (len(runs) != 1)}"
-            ax.plot(steps, values.mean(0), color=colour, label=f"{space} ({seeds})")
-            ax.fill_between(steps, values.min(0), values.max(0), color=colour, alpha=0.2)
+            ax.plot(steps, values.mean(0), color=colour, label=f"{space} actions ({seeds}): mean")
+            if len(runs) > 1:
+                ax.fill_between(steps, values.min(0), values.max(0), color=colour, alpha=0.2,
+                                label=f"{space} actions: min to max over seeds")  # fmt: skip
     axes[0].axhline(target, color="k", linestyle=":", linewidth=1, label=f"target {target:g}")
-    for ax, label in zip(axes, ("success rate", "return"), strict=True):
-        ax.set_xlabel("physics steps")
-        ax.set_ylabel(label)
-        ax.grid(alpha=0.3)
+    texts = (("success rate (fraction of evaluation episodes)", "success rate"),
+             ("return (summed reward per episode)", "return"))  # fmt: skip
+    for ax, (y, title) in zip(axes, texts, strict=True):
+        viz.label(ax, "physics steps of training", y, f"{title} while training")
     axes[0].set_ylim(-0.02, 1.02)
-    axes[0].legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    return path
+    fig.suptitle("goal-reaching RL: learning curves per action space")
+    viz.figure_legend(fig, ncols=3)
+    return viz.save(fig, path)
 
 
 def table(metrics: dict) -> str:

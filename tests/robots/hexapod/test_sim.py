@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_affordance import grid, physics, registry, viz
+from mjx_affordance import grid, physics, registry, video
 from mjx_affordance.robots.hexapod import constants as C
 from mjx_affordance.robots.hexapod import env as hexapod
 from mjx_affordance.robots.hexapod import figures as hexapod_figures
@@ -238,7 +238,7 @@ def test_figure_and_video_files(outcomes, tmp_path):
         path = hexapod_figures.hexapod_gaits_video(
             qpos, tmp_path / "gaits.mp4", renderer="matplotlib"
         )
-    assert path.suffix == (".gif" if viz._ffmpeg_path() is None else ".mp4")
+    assert path.suffix == (".gif" if video._ffmpeg_path() is None else ".mp4")
     assert path.stat().st_size > 100
 
 

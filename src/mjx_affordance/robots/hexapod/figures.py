@@ -4,26 +4,32 @@ import pathlib
 
 import jax
 import jax.numpy as jnp
-import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib import patches
+from matplotlib.figure import Figure
 
-from mjx_affordance import viz
+from mjx_affordance import video, viz
+from mjx_affordance.algorithm.steps import chunk_size
 from mjx_affordance.robots.hexapod import constants as HC
 from mjx_affordance.robots.hexapod import env
 
 
+@viz.styled
 def plot_trajectories(xy: np.ndarray, path, title: str = "hexapod body trajectories"):
-    """In-plane body trajectories [N, T, 2] (physical units), start marked, end dotted."""
-    fig, ax = plt.subplots(figsize=(6, 6))
-    for traj in xy:
-        ax.plot(traj[:, 0], traj[:, 1], color="k", alpha=0.3, lw=0.8)
+    """In-plane body trajectories [N, T, 2] (world units), start marked, ends dotted."""
+    fig, axes = viz.figure(panel=viz.MAP_PANEL)
+    ax = axes[0, 0]
+    for k, traj in enumerate(xy):
+        ax.plot(traj[:, 0], traj[:, 1], color="k", alpha=0.3, lw=0.8,
+                label=None if k else "body path of a random gait")  # fmt: skip
     ax.scatter(xy[:, -1, 0], xy[:, -1, 1], s=10, color="tab:blue", zorder=3, label="end")
     ax.scatter([xy[0, 0, 0]], [xy[0, 0, 1]], s=40, color="tab:red", zorder=4, label="start")
-    ax.set(title=title, xlabel="x", ylabel="y", aspect="equal")
-    ax.legend()
+    viz.top_view(ax, title)
+    viz.legend(ax, below=True)
     return viz.save(fig, path)
 
 
+@viz.styled
 def plot_hexapod_grid(
     actual: np.ndarray,
     predicted: np.ndarray | None,
@@ -36,20 +42,21 @@ def plot_hexapod_grid(
 
     Left ("actual"): blue lines along both grid axes through the final in-plane displacements,
     dots coloured by omega, and the body trajectories in black (alpha 0.3). Right ("predicted"),
-    if given: the predicted grid in red. Both panels share axis limits and an equal aspect.
+    if given: the predicted grid in red. Both panels share axis limits and an equal aspect; the
+    omega colour key is beside them.
 
     Args:
-      actual: [G, 2] true displacements (physical units), G = side * side.
-      predicted: [G, 2] predicted displacements (physical units), or None for one panel.
+      actual: [G, 2] true displacements (world units), G = side * side.
+      predicted: [G, 2] predicted displacements (world units), or None for one panel.
       side: grid points per axis.
       trajectories: [G, N, 2] body xy relative to the start, or None.
       path: output PNG.
       title: figure title.
     """
     actual = np.asarray(actual)[:, :2]
-    panels = [("actual", actual, "tab:blue")]
+    panels = [("actual", actual, "actual (true physics)")]
     if predicted is not None:
-        panels.append(("predicted", np.asarray(predicted)[:, :2], "tab:red"))
+        panels.append(("predicted", np.asarray(predicted)[:, :2], "predicted (learned model)"))
     everything = [p for _, p, _ in panels] + [np.zeros((1, 2))]
     if trajectories is not None:
         trajectories = np.asarray(trajectories)
@@ -57,15 +64,22 @@ def plot_hexapod_grid(
     points = np.concatenate(everything)
     low, high = points.min(0), points.max(0)
     margin = 0.05 * max(float((high - low).max()), 1.0)
-    fig, axes = plt.subplots(1, len(panels), figsize=(6 * len(panels), 6), squeeze=False)
-    for ax, (label, grid_points, colour) in zip(axes[0], panels, strict=True):
-        if label == "actual" and trajectories is not None:
-            for traj in trajectories:
-                ax.plot(traj[:, 0], traj[:, 1], color="k", alpha=0.3, lw=0.7)
-        viz.draw_grid(ax, grid_points, side, colour)
-        ax.scatter([0.0], [0.0], marker="+", color="k", s=60, zorder=4)  # the start
-        ax.set(title=label, xlabel="x", ylabel="y", aspect="equal")
-        ax.set(xlim=(low[0] - margin, high[0] + margin), ylim=(low[1] - margin, high[1] + margin))
+    limits = {
+        "xlim": (low[0] - margin, high[0] + margin),
+        "ylim": (low[1] - margin, high[1] + margin),
+    }
+    fig, axes, key = viz.map_figure(len(panels), key=True)
+    for ax, (name, grid_points, text) in zip(axes, panels, strict=True):
+        if name == "actual" and trajectories is not None:
+            for k, traj in enumerate(trajectories):
+                ax.plot(traj[:, 0], traj[:, 1], color="k", alpha=0.3, lw=0.7,
+                        label=None if k else "body path of each gait")  # fmt: skip
+        viz.draw_grid(ax, grid_points, side, viz.COLOURS[name], text=f"{name} grid",
+                      dots="final displacement (colour: omega)")  # fmt: skip
+        ax.scatter([0.0], [0.0], marker="+", color="k", s=60, zorder=4, label="start")
+        viz.top_view(ax, text, x="x displacement", y="y displacement", **limits)
+        viz.legend(ax, below=True)
+    viz.omega_key(key)
     fig.suptitle(title)
     return viz.save(fig, path)
 
@@ -100,7 +114,7 @@ def _render_mujoco(qpos: np.ndarray, tile: tuple[int, int]) -> np.ndarray:
     model = env.load_mj_model()
     data = mujoco.MjData(model)
     gaits, steps, _ = qpos.shape
-    k, (h, w) = viz.mosaic_side(gaits), tile
+    k, (h, w) = video.mosaic_side(gaits), tile
     frames = np.zeros((steps, k * h, k * w, 3), np.uint8)
     renderer = mujoco.Renderer(model, h, w)
     try:
@@ -127,11 +141,12 @@ def _render_top_view(qpos: np.ndarray, tile: tuple[int, int]) -> np.ndarray:
     gaits, steps, _ = qpos.shape
     body_xy = qpos[..., :2]
     feet = hexapod_feet_xy(qpos)  # [G, N, 6, 2]
-    k, (h, w) = viz.mosaic_side(gaits), tile
+    k, (h, w) = video.mosaic_side(gaits), tile
     reach = np.abs(feet - body_xy[:, :, None]).max() + 0.5
     half = 0.5 * max(float((body_xy.max(1) - body_xy.min(1)).max()), 0.0) + reach
     dpi = 50
-    fig, axes = plt.subplots(k, k, figsize=(k * w / dpi, k * h / dpi), dpi=dpi, squeeze=False)
+    fig = Figure(figsize=(k * w / dpi, k * h / dpi), dpi=dpi)
+    axes = fig.subplots(k, k, squeeze=False)
     canvas = FigureCanvasAgg(fig)
     artists = []
     for g, ax in enumerate(axes.ravel()):
@@ -142,7 +157,7 @@ def _render_top_view(qpos: np.ndarray, tile: tuple[int, int]) -> np.ndarray:
         centre = 0.5 * (body_xy[g].max(0) + body_xy[g].min(0))
         ax.set(xlim=(centre[0] - half, centre[0] + half), ylim=(centre[1] - half, centre[1] + half))
         (trail,) = ax.plot([], [], color="k", lw=0.8)
-        disc = plt.Circle((0.0, 0.0), 1.0, color="tab:blue", alpha=0.8)
+        disc = patches.Circle((0.0, 0.0), 1.0, color="tab:blue", alpha=0.8)
         ax.add_patch(disc)
         (foot_dots,) = ax.plot([], [], "o", color="tab:orange", ms=3)
         artists.append((trail, disc, foot_dots))
@@ -155,7 +170,6 @@ def _render_top_view(qpos: np.ndarray, tile: tuple[int, int]) -> np.ndarray:
             foot_dots.set_data(feet[g, t, :, 0], feet[g, t, :, 1])
         canvas.draw()
         frames.append(np.asarray(canvas.buffer_rgba())[..., :3].copy())
-    plt.close(fig)
     return np.stack(frames)
 
 
@@ -174,7 +188,7 @@ def hexapod_gaits_video(
 
     Args:
       qpos: [G, N, nq] joint positions (e.g. ``HexapodSimulator.grid_outcomes(...)['qpos']``).
-      path: output file, .mp4 or .gif (see :func:`write_video`: without ffmpeg a .gif is written).
+      path: output file, .mp4 or .gif (see :func:`video.write_video`: without ffmpeg, a .gif).
       fps: frames per second.
       renderer: "mujoco" (MuJoCo's OpenGL renderer, a tracking camera per gait; needs
         MUJOCO_GL=egl or osmesa on a headless machine, set before mujoco is imported; Mesa's
@@ -192,33 +206,69 @@ def hexapod_gaits_video(
     if renderer not in ("auto", "mujoco", "matplotlib"):
         raise ValueError(f"renderer must be auto, mujoco or matplotlib; got {renderer!r}")
     if renderer == "auto":
-        renderer = "mujoco" if viz.opengl_configured() else "matplotlib"
+        renderer = "mujoco" if video.opengl_configured() else "matplotlib"
     if renderer == "mujoco":
         frames = _render_mujoco(qpos, tile)
     else:
         frames = _render_top_view(qpos, tile)
-    return viz.write_video(frames, path, fps)
+    return video.write_video(frames, path, fps)
 
 
+@viz.styled
 def plot_walks(
     paths: np.ndarray, targets: np.ndarray, actual: np.ndarray, side: int, path
 ) -> pathlib.Path:
     """Walks to targets: each walk's displacement after every time point [W, T + 1, 2], its target
-    [W, 2] (crosses, joined to where the walk ended) over the true outcome grid [G, 2] (grey)."""
+    [W, 2] (crosses, joined to where the walk ended) over the true outcome grid [G, 2] (grey);
+    a colour per walk."""
     paths, targets = np.asarray(paths), np.asarray(targets)
-    fig, ax = plt.subplots(figsize=(6, 6))
-    g = np.asarray(actual)[:, :2].reshape(side, side, 2)
-    for k in range(side):
-        ax.plot(g[k, :, 0], g[k, :, 1], color="0.75", lw=0.7)
-        ax.plot(g[:, k, 0], g[:, k, 1], color="0.75", lw=0.7)
-    colours = plt.cm.viridis(np.linspace(0, 1, len(targets)))
+    fig, axes = viz.figure(panel=viz.MAP_PANEL)
+    ax = axes[0, 0]
+    viz.draw_grid(ax, actual, side, "0.75", text="actual outcome grid (true physics)")
+    colours = viz.sequence_colours(len(targets))
     for walk, target, colour in zip(paths, targets, colours, strict=True):
         ax.plot(walk[:, 0], walk[:, 1], "-o", color=colour, lw=1.0, ms=2.5)
         ax.plot([walk[-1, 0], target[0]], [walk[-1, 1], target[1]], ":", color=colour, lw=0.8)
         ax.scatter([target[0]], [target[1]], marker="x", color=colour, s=40, zorder=3)
-    ax.scatter([0.0], [0.0], marker="+", color="k", s=60, zorder=4)
-    ax.set(title="walks to random reachable targets (x)", xlabel="x", ylabel="y", aspect="equal")
+    ax.scatter([0.0], [0.0], marker="+", color="k", s=60, zorder=4, label="start")
+    viz.top_view(ax, "walks to random reachable targets", x="x displacement", y="y displacement")
+    handles = ax.get_legend_handles_labels()[0] + [
+        viz.proxy("walk: displacement after each time point", marker="o", ms=2.5),
+        viz.proxy("target", ls="", marker="x"),
+        viz.proxy("from the walk's end to its target", ls=":"),
+    ]
+    viz.legend(ax, handles, below=True)
     return viz.save(fig, path)
+
+
+def plot_training_curves(config, history: list[dict], path) -> pathlib.Path:
+    """``training_curves.png``: the predicted grid's min spacing while the proposer trains (a
+    point per chunk of steps; the actual grid's after each cycle) and the predictor's MSE (a
+    point per epoch; held-out after each cycle), cycle by cycle (a cycle is a stage)."""
+    chunk = chunk_size(config.proposer_steps)
+    spacing = viz.Curve(
+        "proposer_min_spacing",
+        "proposer: min distance between the grid's points",
+        f"min spacing ({viz.LENGTH})",
+        "proposer steps",
+        chunk,
+        log=False,
+        label=f"predicted (mean of each {chunk} steps)",
+        stage_key="true_min_spacing",
+        stage_label="actual, after the cycle",
+    )
+    error = viz.Curve(
+        "predictor_train_mse",
+        "predictor error over its 24 sensors",
+        "MSE (sensors: 0.1 x xyz, 10 x quat, angles)",
+        "predictor epochs",
+        label="training (epoch mean)",
+        stage_key="predictor_test_mse",
+        stage_label="held-out, after the cycle",
+    )
+    return viz.plot_training_curves(
+        history, (spacing, error), path, "training, cycle by cycle (stages)"
+    )
 
 
 def random_trajectories(key: jax.Array, num_playouts: int, num_actions: int) -> np.ndarray:

@@ -206,8 +206,7 @@ def evaluate(out: pathlib.Path, config: HexapodConfig, stages, state: dict, hist
         arrays["walk_path"], arrays["targets"], arrays["actual"], side, out / "walks.png"
     )
     figures.hexapod_gaits_video(arrays["qpos"], out / "gaits.gif")
-    spread = ("predicted min spacing", "proposer_min_spacing")
-    evaluation.plot_training_curves(out, history, spread)
+    figures.plot_training_curves(config, history, out / "training_curves.png")
     return values
 
 

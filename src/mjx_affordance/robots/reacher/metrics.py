@@ -242,7 +242,7 @@ def evaluate(out: pathlib.Path, config: ReacherConfig, stages, state: dict, hist
         (np.asarray(scenes.mocap_pos[1:]), np.asarray(scenes.active[1:])), side,
         out / "aware_vs_blind.png", config.grid_dims,
     )  # fmt: skip
-    evaluation.plot_training_curves(out, history, ("proposer spread", "proposer_spread"))
+    figures.plot_training_curves(config, history, out / "training_curves.png")
     return values
 
 
