@@ -81,9 +81,6 @@ FIGURES = {
                   "return": [-3.0, -2.0, -1.0]}] * 2 for space in ("raw", "affordance")},
         d / "learning_curves.png", 0.5,
     ),
-    "plain curves": lambda d: viz.plot_curves(
-        {"loss": [1.0, 0.1, 0.01], "spread": [1, 2]}, d / "curves.png"
-    ),
 }  # fmt: skip
 
 

@@ -269,17 +269,3 @@ def plot_training_curves(history: list[dict], curves, path, title: str) -> pathl
         _draw_curve(ax, history, curve)
     fig.suptitle(title)
     return save(fig, path)
-
-
-@styled
-def plot_curves(curves: dict[str, list[float]], path, xlabel: str = "x100 proposer steps"):
-    """One panel per named curve (its title and y label; log scale when it spans decades)."""
-    fig, axes = figure(1, len(curves))
-    for ax, (name, values) in zip(axes[0], curves.items(), strict=True):
-        values = np.asarray([np.nan if v is None else v for v in values], float)
-        ax.plot(np.arange(1, len(values) + 1), values, lw=1.0)
-        log = spans_decades(values)
-        if log:
-            ax.set_yscale("log")
-        label(ax, xlabel, name + (", log scale" if log else ""), name)
-    return save(fig, path)

@@ -8,7 +8,7 @@ last, atomically, with the checkpoint step it evaluated.
 import json
 import pathlib
 
-from mjx_affordance import registry, rundir, viz
+from mjx_affordance import registry, rundir
 from mjx_affordance.algorithm import runs
 
 METRICS_NAME = "metrics.json"
@@ -50,14 +50,3 @@ def add_wall_clock(values: dict, history: list[dict], stages, eval_s: float, sim
     )
     values["wall_clock_evaluate_s"] = eval_s - sum(sim.compile_seconds.values())
     values["wall_clock_evaluate_compile_s"] = sum(sim.compile_seconds.values())
-
-
-def plot_training_curves(out: pathlib.Path, history: list[dict], spread: tuple[str, str]) -> None:
-    """``training_curves.png``: the proposer's spread (``spread`` = (label, history key), one
-    value per chunk of steps) and the predictor's training MSE (one per epoch), over the stages."""
-    label, key = spread
-    curves = {label: [], "predictor train MSE": []}
-    for h in history:
-        curves[label] += h[key]
-        curves["predictor train MSE"] += h["predictor_train_mse"]
-    viz.plot_curves(curves, out / "training_curves.png", xlabel="proposer chunks / epochs")
