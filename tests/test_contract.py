@@ -73,6 +73,14 @@ def test_a_tiny_algorithm_one_run_through_the_generic_loop(name, tmp_path):
         assert h["dataset_size"] > 0 and np.isfinite(h["proposer_loss"]).all()
     loaded = runs.load_checkpoint(tmp_path)
     assert loaded.step == len(history) - 1 and loaded.history == json.loads(json.dumps(history))
+    # train.log: both calls, the compiles and one plain line per stage, with its numbers.
+    log = (tmp_path / "train.log").read_text().splitlines()
+    assert sum("compiled" in line and "programs in" in line for line in log) == 2
+    stage_lines = [line for line in log if " done in " in line]
+    assert [line.split("INFO stage ")[1].split("/")[0] for line in stage_lines] == [
+        str(i + 1) for i in range(len(history))
+    ]
+    assert all("predictor_test_mse" in line and "\r" not in line for line in stage_lines)
     for a, b in zip(jax.tree.leaves(state["params"]), jax.tree.leaves(loaded.state["params"]),
                     strict=True):  # fmt: skip
         np.testing.assert_array_equal(a, b)

@@ -310,11 +310,12 @@ def _train(args: Train) -> None:
 
 
 def _evaluate(args: Evaluate) -> None:
+    from mjx_affordance import checkpoint
     from mjx_affordance.algorithm import evaluate as evaluation
 
     values = evaluation.evaluate_run(args.run_dir)
-    for key in sorted(values):
-        print(f"{key}: {values[key]}")
+    config = registry.config_from_json((args.run_dir / checkpoint.CONFIG_NAME).read_text())
+    print(evaluation.report(values, registry.robot_of(config).goals))
     print(f"metrics and figures in {args.run_dir}")
 
 
@@ -406,13 +407,17 @@ def main(argv: list[str] | None = None) -> None:
     """
     from mjx_affordance import platform
 
+    platform.configure()  # before parsing, which builds configs (and imports MJX, quietly)
     args = parse(sys.argv[1:] if argv is None else list(argv))
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(_OneLine())
     package_log = logging.getLogger("mjx_affordance")
     package_log.addHandler(handler)
     package_log.propagate = False
-    platform.configure(compilation_cache=None if args.no_cache else str(_CACHE))
+    level = package_log.level
+    package_log.setLevel(logging.INFO)  # phases and stage lines on stderr
+    if not args.no_cache:
+        platform.configure(compilation_cache=str(_CACHE))
     try:
         handlers = {
             Train: _train,
@@ -432,6 +437,7 @@ def main(argv: list[str] | None = None) -> None:
     finally:
         package_log.removeHandler(handler)
         package_log.propagate = True
+        package_log.setLevel(level)
 
 
 if __name__ == "__main__":

@@ -27,7 +27,7 @@ PACKAGE = "mjx_affordance"
 KINDS = ("train", "export", "ablation", "rl")
 
 _TRAIN = (
-    "config.json", "history.json", "metrics.json", "checkpoints",
+    "config.json", "history.json", "metrics.json", "checkpoints", "train.log",
     # evaluation.py's figures (reacher; hexapod)
     "outcome_grid_free.png", "aware_vs_blind.png", "training_curves.png",
     "outcome_grid.png", "walks.png", "gaits.gif",

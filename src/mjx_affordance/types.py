@@ -183,6 +183,9 @@ class Robot(abc.ABC):
     name: str
     # The metrics a comparison leads with (ablation tables); the first is the grid's true spread.
     summary_keys: tuple[str, ...]
+    # {metric: (">=" or "<=", value)}: the goals of the ``paper`` preset that ``evaluate`` prints
+    # each metric against (the issues and records name them).
+    goals: Mapping[str, tuple[str, float]] = {}
 
     # ---- configuration (config.py) ----
 

@@ -6,12 +6,15 @@ last, atomically, with the checkpoint step it evaluated.
 """
 
 import json
+import logging
 import pathlib
+import time
 
 from mjx_affordance import registry, rundir
-from mjx_affordance.algorithm import runs
+from mjx_affordance.algorithm import loop, runs
 
 METRICS_NAME = "metrics.json"
+_log = logging.getLogger("mjx_affordance")
 
 
 def evaluate_run(out: pathlib.Path) -> dict:
@@ -22,10 +25,13 @@ def evaluate_run(out: pathlib.Path) -> dict:
     ``train --resume`` evaluates it.
     """
     out = pathlib.Path(out)
-    with rundir.lock(out):
+    with rundir.lock(out), loop.log_to(out / loop.LOG_NAME):
         loaded = runs.load_checkpoint(out)
         robot = registry.robot_of(loaded.config)
+        _log.info(f"evaluating step {loaded.step} of {out} on the true simulator")
+        begin = time.perf_counter()
         values = robot.evaluate(out, loaded.config, loaded.stages, loaded.state, loaded.history)
+        _log.info(f"evaluated in {time.perf_counter() - begin:.1f} s")
         values["checkpoint_step"] = loaded.step
         rundir.write_atomic(out / METRICS_NAME, json.dumps(values, indent=2, sort_keys=True))
     return values
@@ -50,3 +56,20 @@ def add_wall_clock(values: dict, history: list[dict], stages, eval_s: float, sim
     )
     values["wall_clock_evaluate_s"] = eval_s - sum(sim.compile_seconds.values())
     values["wall_clock_evaluate_compile_s"] = sum(sim.compile_seconds.values())
+
+
+def report(values: dict, goals: dict) -> str:
+    """The metrics as text: those with a goal first (value, goal, met or not), then the rest,
+    numbers to 4 significant digits."""
+    shown = lambda v: f"{v:.4g}" if isinstance(v, float) else str(v)
+    width = max(map(len, values), default=0)
+    lines = ["goals of the paper preset:"] if any(k in values for k in goals) else []
+    for key, (op, goal) in goals.items():
+        if key in values:
+            value = values[key]
+            met = value >= goal if op == ">=" else value <= goal
+            lines.append(f"  {key:<{width}}  {shown(value):>10}  goal {op} {goal:g}: "
+                         f"{'met' if met else 'not met'}")  # fmt: skip
+    lines.append("metrics:")
+    lines += [f"  {k:<{width}}  {shown(values[k]):>10}" for k in sorted(values) if k not in goals]
+    return "\n".join(lines)

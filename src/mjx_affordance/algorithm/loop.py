@@ -8,17 +8,24 @@ non-finite numbers stop the run loudly, and a checkpoint (parameters, optimizer 
 and the history so far, in one atomic Orbax step) follows every stage, until the robot's stop
 rule (``Stages.finished``) says the run is complete. Every random draw of a phase comes from
 ``fold_in(fold_in(key(seed), stage), phase)``, so a resumed run repeats an uninterrupted one.
+
+The run logs (logger ``mjx_affordance``, level INFO) its phases with their seconds ("compiling N
+programs", one line per finished stage with its numbers) to ``out/train.log`` and to any handler
+the caller added (the CLI: stderr); the live progress bar is drawn on a terminal only.
 """
 
+import contextlib
 import dataclasses
 import logging
 import pathlib
+import sys
 import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from tqdm import tqdm
+from tqdm.contrib.logging import logging_redirect_tqdm
 
 from mjx_affordance import checkpoint, rundir, types
 
@@ -29,6 +36,9 @@ _PHASES = (
     ("train_predictor", 2, "predictor_s", "predictor training"),
     ("train_proposer", 3, "proposer_s", "proposer training"),
 )
+LOG_NAME = "train.log"
+# Per-step or per-epoch lists of a stage's log whose last value its log line gives.
+_LAST_OF = ("predictor_train_mse", "proposer_spread")
 
 
 def raise_if_not_finite(values: dict, stage: int, what: str, where: str = "") -> None:
@@ -107,7 +117,7 @@ def run(
       resume: continue from the last complete checkpoint of the run in ``out`` (there must be
         one; with no complete checkpoint yet it starts from the first stage, and says so).
       overwrite: delete the run in ``out`` first (only the files a run writes, ``rundir.OWNED``).
-      show_progress: a tqdm progress bar.
+      show_progress: a tqdm progress bar (on a terminal; a log gets one line per stage).
       max_stages: stop after this many stages of this call (resume later to finish).
 
     Raises:
@@ -127,7 +137,44 @@ def run(
         rundir.prepare(out, "train", resume=resume, overwrite=overwrite)
         defaults = {field.name: field.default for field in dataclasses.fields(config)}
         checkpoint.write_or_check_config(out, config.to_json(), resume=resume, defaults=defaults)
-        return _run_stages(stages, out, resume, show_progress, max_stages)
+        with log_to(out / LOG_NAME):
+            _log.info(f"{'resuming' if resume else 'training'} {config.robot} into {out}")
+            return _run_stages(stages, out, resume, show_progress, max_stages)
+
+
+@contextlib.contextmanager
+def log_to(path: pathlib.Path):
+    """The package's INFO records also go to ``path`` (appended, timestamped) while inside."""
+    handler = logging.FileHandler(path, encoding="utf-8")
+    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
+    level = _log.level
+    if _log.getEffectiveLevel() > logging.INFO:
+        _log.setLevel(logging.INFO)
+    _log.addHandler(handler)
+    try:
+        yield
+    finally:
+        _log.removeHandler(handler)
+        _log.setLevel(level)
+        handler.close()
+
+
+def stage_line(log: dict, stage: int, stages: int) -> str:
+    """One plain line for a finished stage: its phases' seconds and its numbers."""
+    seconds = {k: v for k, v in log.items() if k.endswith("_s") and isinstance(v, float)}
+    total = sum(seconds.values()) + sum(log.get("compile_s", {}).values())
+    compiled = sum(log.get("compile_s", {}).values())
+    phases = [f"{k.removesuffix('_s')} {v:.1f} s" for k, v in seconds.items()]
+    phases = ", ".join(phases + ([f"compiling {compiled:.1f} s"] if compiled else []))
+    number = lambda v: isinstance(v, int | float) and not isinstance(v, bool)
+    values = [f"{k} {_round(v)}" for k, v in log.items()
+              if k not in seconds and k != "stage" and number(v)]  # fmt: skip
+    values += [f"{k} {_round(log[k][-1])} (last)" for k in _LAST_OF if log.get(k)]
+    return f"stage {stage + 1}/{stages} done in {total:.1f} s ({phases}): {', '.join(values)}"
+
+
+def _round(value) -> str:
+    return str(value) if isinstance(value, int) or value is None else f"{value:.4g}"
 
 
 def _run_stages(stages, out, resume, show_progress, max_stages) -> dict:
@@ -146,25 +193,44 @@ def _run_stages(stages, out, resume, show_progress, max_stages) -> dict:
         checkpoint.write_history(out, history)  # the checkpoint's, whatever history.json held
         if stages.finished(history) or first >= stages.max_stages:
             return state
+        _log.info("compiling the run's programs")
+        begin = time.perf_counter()
         compile_seconds = stages.compile(state)
+        _log.info(
+            f"compiled {len(compile_seconds)} programs in {time.perf_counter() - begin:.1f} s"
+        )
         root = jax.random.key(config.seed)
         last = (
             stages.max_stages if max_stages is None else min(stages.max_stages, first + max_stages)
         )
-        progress = tqdm(range(first, last), desc="stages", disable=not show_progress)
-        for stage in progress:
-            state, log = run_stage(stages, stage, state, jax.random.fold_in(root, stage), progress)
-            log = {"stage": stage, **log}
-            if stage == first:
-                log["compile_s"] = {**compile_seconds, **log.get("compile_s", {})}
-            raise_if_not_finite(log, stage, "the stage's results")
-            raise_if_state_not_finite(state, stage)
-            history = [*history, log]
-            checkpoint.save(mngr, stage, state, history)  # parameters and history: one step
-            checkpoint.write_history(out, history)
-            if stages.finished(history):
-                break
-        progress.close()
+        bar = show_progress and sys.stderr.isatty()
+        with logging_redirect_tqdm(loggers=[_log]):
+            progress = tqdm(range(first, last), desc="stages", disable=not bar)
+            args = (state, history, first, root, progress, compile_seconds, mngr)
+            state = _run_loop(stages, out, *args)
+    return state
+
+
+def _run_loop(stages, out, state, history, first, root, progress, compile_seconds, mngr):
+    """The stages from ``first``: train, check, checkpoint, log; returns the last state. The bar
+    ends at what ran."""
+    for stage in progress:
+        state, log = run_stage(stages, stage, state, jax.random.fold_in(root, stage), progress)
+        log = {"stage": stage, **log}
+        if stage == first:
+            log["compile_s"] = {**compile_seconds, **log.get("compile_s", {})}
+        raise_if_not_finite(log, stage, "the stage's results")
+        raise_if_state_not_finite(state, stage)
+        history = [*history, log]
+        checkpoint.save(mngr, stage, state, history)  # parameters and history: one step
+        checkpoint.write_history(out, history)
+        _log.info(stage_line(log, stage, stages.max_stages))
+        if stages.finished(history):
+            if len(history) < stages.max_stages:
+                _log.info(f"the run is complete after {len(history)} stages (its stop rule)")
+            break
+    progress.total = progress.n  # a run its stop rule ended early: N/N, not N/max
+    progress.close()
     return state
 
 

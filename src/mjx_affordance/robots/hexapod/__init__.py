@@ -21,6 +21,17 @@ class Hexapod(types.Robot):
         "walk_error_median", "pred_error_median",
     )  # fmt: skip
 
+    goals = {
+        "max_displacement": (">=", 15.0),
+        "fold_fraction": ("<=", 0.10),
+        "walk_error_median": ("<=", 1.0),
+        "walk_error_median_hull": ("<=", 0.5),
+        "walk_error_p90_hull": ("<=", 1.5),
+        "omega_sensitivity_median": ("<=", 0.2),
+        "replay_spread_max": ("<=", 0.5),
+        "pred_final_error_median": ("<=", 0.75),
+    }
+
     @property
     def config_class(self) -> type:
         from mjx_affordance.robots.hexapod import config

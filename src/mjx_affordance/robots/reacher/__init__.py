@@ -21,6 +21,15 @@ class Reacher(types.Robot):
         "reach_error_median_free", "aware_min_spacing", "free_pred_error_mean",
     )  # fmt: skip
 
+    goals = {
+        "predictor_test_mse": ("<=", 0.076),  # the paper's held-out MSE
+        "reach_error_rel_median_free": ("<=", 0.05),
+        "policy_reach_error_rel_median_free": ("<=", 0.01),
+        "policy_reach_error_rel_median_obstacles": ("<=", 0.0075),
+        "aware_beats_blind_min_spacing": (">=", 0.5),
+        "aware_beats_blind_coverage": (">=", 0.5),
+    }
+
     @property
     def config_class(self) -> type:
         from mjx_affordance.robots.reacher import config
