@@ -10,7 +10,7 @@ import logging
 import pathlib
 import time
 
-from mjx_affordance import registry, rundir
+from mjx_affordance import checkpoint, registry, rundir
 from mjx_affordance.algorithm import loop, runs
 
 METRICS_NAME = "metrics.json"
@@ -35,6 +35,16 @@ def evaluate_run(out: pathlib.Path) -> dict:
         values["checkpoint_step"] = loaded.step
         rundir.write_atomic(out / METRICS_NAME, json.dumps(values, indent=2, sort_keys=True))
     return values
+
+
+def metrics_of(out: pathlib.Path) -> dict:
+    """The run's ``metrics.json`` if it evaluated the latest checkpoint, else
+    :func:`evaluate_run`'s new one (a notebook run again does not evaluate again)."""
+    out = pathlib.Path(out)
+    steps = checkpoint.steps(out)
+    if steps and evaluated_step(out) == steps[-1]:
+        return rundir.read_json(out / METRICS_NAME)
+    return evaluate_run(out)
 
 
 def evaluated_step(out: pathlib.Path) -> int | None:
