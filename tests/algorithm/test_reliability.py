@@ -48,13 +48,19 @@ def _metrics(history: list[dict]) -> list[dict]:
 
 
 def _files(out) -> dict[str, str]:
-    """Relative path -> content hash of every file under ``out``."""
+    """Relative path -> content hash of every file under ``out`` but the log (``train.log`` is
+    appended to by every call, a refused one too: :func:`_log_grew` checks it)."""
     out = pathlib.Path(out)
     return {
         str(p.relative_to(out)): hashlib.sha256(p.read_bytes()).hexdigest()
         for p in sorted(out.rglob("*"))
-        if p.is_file()
+        if p.is_file() and p.name != loop.LOG_NAME
     }
+
+
+def _log_grew(out, before: str) -> bool:
+    """Whether ``out``'s train.log still starts with ``before`` (appended to, never rewritten)."""
+    return (pathlib.Path(out) / loop.LOG_NAME).read_text().startswith(before)
 
 
 @pytest.fixture(scope="module")
@@ -392,13 +398,13 @@ def test_corrupted_checkpoint_is_refused_and_nothing_is_overwritten(first_stage,
     assert data_files
     for path in data_files:  # garbage of the same length
         path.write_bytes(np.random.default_rng(0).bytes(path.stat().st_size))
-    before = _files(out)
+    before, log = _files(out), (out / loop.LOG_NAME).read_text()
     with pytest.raises(ValueError, match=r"cannot restore checkpoint .*checkpoints/0"):
         runs.load_run(out)
     config = dataclasses.replace(TINY, seed=1)
     with pytest.raises(ValueError, match=r"cannot restore checkpoint .*checkpoints/0"):
         runs.train(config, out, resume=True, show_progress=False)
-    assert _files(out) == before
+    assert _files(out) == before and _log_grew(out, log)
 
 
 def test_checkpoint_with_missing_metadata_is_refused(first_stage, tmp_path):

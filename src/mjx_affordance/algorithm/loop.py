@@ -204,7 +204,8 @@ def _run_stages(stages, out, resume, show_progress, max_stages) -> dict:
             stages.max_stages if max_stages is None else min(stages.max_stages, first + max_stages)
         )
         bar = show_progress and sys.stderr.isatty()
-        with logging_redirect_tqdm(loggers=[_log]):
+        # On a terminal, the log's console lines are written above the live bar.
+        with logging_redirect_tqdm(loggers=[_log]) if bar else contextlib.nullcontext():
             progress = tqdm(range(first, last), desc="stages", disable=not bar)
             args = (state, history, first, root, progress, compile_seconds, mngr)
             state = _run_loop(stages, out, *args)

@@ -67,9 +67,14 @@ def load_checkpoint(out: pathlib.Path) -> Loaded:
         config = registry.config_from_json(config_path.read_text())
     except (ValueError, TypeError) as err:
         raise ValueError(f"{config_path}: {err}") from None
-    stages = make_stages(config, sharding.make_mesh(jax.local_devices()[:1]))
+    device = jax.local_devices()[0]
+    stages = make_stages(config, sharding.make_mesh([device]))
+    # The checkpoint's structure without computing it (an initial state takes seconds to build).
+    one = jax.sharding.SingleDeviceSharding(device)
+    like = jax.tree.map(lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=one),
+                        jax.eval_shape(stages.initial_state))  # fmt: skip
     with checkpoint.manager(out, config.checkpoint_keep) as mngr:
-        latest = checkpoint.restore_latest(mngr, stages.initial_state())
+        latest = checkpoint.restore_latest(mngr, like)
     if latest is None:
         raise FileNotFoundError(f"{out} has no complete checkpoint yet")
     step, state, history = latest
