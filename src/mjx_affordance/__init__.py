@@ -7,7 +7,8 @@ tests and notebooks do): it turns off XLA's CPU fusion emitters, without which M
 slower on a 9-body chain.
 """
 
-__version__ = "0.2.0"
+from mjx_affordance._version import __version__
+
 __all__ = ["Run", "__version__"]
 
 

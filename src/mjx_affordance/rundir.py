@@ -19,7 +19,7 @@ import shutil
 
 import filelock
 
-import mjx_affordance
+from mjx_affordance._version import __version__
 
 MARKER = "run.json"
 LOCK = ".lock"
@@ -100,7 +100,7 @@ def check_trained(path: pathlib.Path) -> None:
 
 def write_marker(out: pathlib.Path, kind_: str) -> None:
     """Writes ``out/run.json`` for a directory of ``kind_``."""
-    content = {"package": PACKAGE, "version": mjx_affordance.__version__, "kind": kind_}
+    content = {"package": PACKAGE, "version": __version__, "kind": kind_}
     write_atomic(pathlib.Path(out) / MARKER, json.dumps(content, indent=2))
 
 
