@@ -15,6 +15,7 @@ from mjx_affordance import types
 _BUILTIN = {
     "reacher": "mjx_affordance.robots.reacher:Reacher",
     "hexapod": "mjx_affordance.robots.hexapod:Hexapod",
+    "ant": "mjx_affordance.robots.ant:Ant",
 }
 _robots: dict[str, types.Robot] = {}
 

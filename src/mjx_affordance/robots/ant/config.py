@@ -1,0 +1,114 @@
+"""The Ant's configuration: the hexapod's fields (the same Algorithm 1) with the Ant's defaults.
+
+:class:`AntConfig` subclasses ``HexapodConfig``: every field means what it means there (its
+comments), only the defaults of the Ant's body change, plus ``reference_playouts``. Presets:
+``tiny`` (tests, seconds), ``quick`` (a 2-core CPU, <= 10 min) and ``paper`` (one GPU; not
+measured yet).
+"""
+
+import dataclasses
+from typing import Literal
+
+from mjx_affordance import configs
+from mjx_affordance.robots.ant import constants as AC
+from mjx_affordance.robots.hexapod.config import HexapodConfig
+
+
+@dataclasses.dataclass(frozen=True)
+class AntConfig(HexapodConfig):
+    """Algorithm 1 on the Ant: the hexapod's closed-loop proposer over ``horizon`` time points,
+    Gaussian recurrent predictor and walking controller (``HexapodConfig``'s fields).
+
+    States are the Ant's 14 sensors (20 with ``sensor_velocity``) with the torso's xy relative
+    to the start of the playout or plan; actions are 24 torque-pattern coefficients (constants.py).
+    """
+
+    robot: Literal["ant"] = "ant"
+    grid_side: int = 9  # 81 points
+    random_action_scale: float = AC.RANDOM_ACTION_SCALE  # U(-0.3, 0.3) per coefficient
+    # The proposer's bound on every coefficient (action_scale * tanh): the random playouts' box,
+    # so that the grid and the random reference act with the same torques.
+    action_scale: float = AC.RANDOM_ACTION_SCALE
+    proposer_noise: float = 0.03
+    sensor_velocity: bool = True  # the torso's velocity at a time point's end (torque control)
+    walk_sigma: str = "carry"
+    # Random action sequences of the coverage reference (``random10k_coverage_cells``): 10 000
+    # in the quick and paper presets.
+    reference_playouts: int = 10_000
+    hull_targets: int = 96
+
+    def validate(self) -> "AntConfig":
+        """Raises ValueError naming the first bad field (the hexapod's checks, and the Ant's)."""
+        if self.grid_dims != 2:
+            raise ValueError(
+                f"grid_dims must be 2 for the ant (its walking controller acts on a 2-D omega), "
+                f"got {self.grid_dims!r}"
+            )
+        if self.dynamics != "learned":
+            raise ValueError(
+                f"dynamics must be learned for the ant (its MJX true and hybrid rollouts are not "
+                f"written yet), got {self.dynamics!r}"
+            )
+        configs.at_least(self, "reference_playouts", 1)
+        super().validate()
+        return self
+
+    @property
+    def state_size(self) -> int:
+        """Numbers per state: the length of ``env.sensors(data, sensor_velocity)``."""
+        return AC.SENSOR_SIZE + (AC.VELOCITY_SIZE if self.sensor_velocity else 0)
+
+
+PRESETS = {
+    # One GPU (unmeasured): the hexapod paper preset's data sizes and stop rule, the controller's
+    # own walks as data, 96 hull targets.
+    "paper": AntConfig(
+        walk_playouts_per_cycle=1000,
+        max_cycles=12,
+        fold_tolerance=0.1,
+        collect_batch=2000,
+    ),
+    # A 2-core CPU in <= 10 min (C MuJoCo physics): 7 x 7 grid, smaller networks and data.
+    "quick": AntConfig(
+        grid_side=7,
+        random_playouts=1000,
+        proposer_playouts_per_cycle=200,
+        collect_batch=200,
+        min_cycles=1,
+        max_cycles=3,
+        predictor_hidden=128,
+        proposer_hidden=64,
+        predictor_epochs_first=40,
+        predictor_epochs=10,
+        predictor_batch=20,
+        test_size=50,
+        proposer_steps=300,
+        proposer_lr=1e-3,
+        walk_targets=8,
+        eval_omegas=32,
+        hull_targets=32,
+    ),
+}
+
+
+PRESETS["tiny"] = dataclasses.replace(  # the tests' size
+    PRESETS["quick"],
+    grid_side=3,
+    horizon=2,
+    playout_length=3,
+    random_playouts=40,
+    proposer_playouts_per_cycle=20,
+    collect_batch=20,
+    max_cycles=1,
+    predictor_hidden=32,
+    proposer_hidden=16,
+    predictor_epochs_first=3,
+    predictor_epochs=2,
+    predictor_batch=10,
+    test_size=8,
+    proposer_steps=100,
+    walk_targets=2,
+    eval_omegas=8,
+    hull_targets=4,
+    reference_playouts=64,
+)
