@@ -6,6 +6,7 @@ import pathlib
 
 import jax
 import numpy as np
+from matplotlib import patches
 
 from mjx_affordance import viz
 from mjx_affordance.algorithm.steps import chunk_size
@@ -22,24 +23,34 @@ def plot_ant_grid(actual, predicted, side: int, trajectories, path, title: str) 
     return hexapod_figures.plot_hexapod_grid(actual, predicted, side, trajectories, path, title)
 
 
+def _cells(ax, points: np.ndarray, cell: float, **style) -> None:
+    """Draws the ``cell`` x ``cell`` squares of the plane that hold one of ``points`` [N, 2]."""
+    for corner in {tuple(c) for c in np.floor(points / cell).astype(np.int64)}:
+        ax.add_patch(patches.Rectangle(np.asarray(corner) * cell, cell, cell, **style))
+
+
 @viz.styled
 def plot_coverage(actual: np.ndarray, reference: np.ndarray, cell: float, path) -> pathlib.Path:
-    """The grid's actual outcomes [G, 2] over the final displacements of random action sequences
-    [N, 2] (grey), on the coverage cells' lattice of side ``cell``."""
+    """The grid's actual outcomes [G, 2] and the cells they reach (blue), over the final
+    displacements of random action sequences [N, 2] and their cells (grey outlines)."""
     fig, axes = viz.figure(panel=viz.MAP_PANEL)
     ax = axes[0, 0]
+    _cells(ax, reference, cell, fill=False, edgecolor="0.6", lw=0.6)
+    _cells(ax, actual, cell, facecolor="tab:blue", alpha=0.15, lw=0)
     ax.scatter(reference[:, 0], reference[:, 1], s=2, color="0.7", alpha=0.5,
                label=f"{len(reference)} random action sequences")  # fmt: skip
     ax.scatter(actual[:, 0], actual[:, 1], s=12, color="tab:blue", zorder=3,
                label=f"the {len(actual)} grid policies")  # fmt: skip
     points = np.concatenate([actual, reference])
     low, high = np.floor(points.min(0) / cell) * cell, np.ceil(points.max(0) / cell) * cell
-    ax.set_xticks(np.arange(low[0], high[0] + cell, cell))
-    ax.set_yticks(np.arange(low[1], high[1] + cell, cell))
-    ax.grid(True, lw=0.4, color="0.85")
-    viz.top_view(ax, f"coverage: final torso displacements ({cell:g} x {cell:g} cells)",
-                 x="x displacement", y="y displacement")  # fmt: skip
-    viz.legend(ax, below=True)
+    viz.top_view(ax, f"coverage of {cell:g} x {cell:g} cells: final torso displacements",
+                 x="x displacement", y="y displacement", xlim=(low[0], high[0]),
+                 ylim=(low[1], high[1]))  # fmt: skip
+    handles = ax.get_legend_handles_labels()[0] + [
+        viz.proxy("cell reached by the grid", "tab:blue", ls="", marker="s", alpha=0.3),
+        viz.proxy("cell reached by random actions", "0.6", ls="", marker="s", mfc="none"),
+    ]
+    viz.legend(ax, handles, below=True)
     return viz.save(fig, path)
 
 
