@@ -91,7 +91,7 @@ PRESETS = {
 }
 
 
-PRESETS["tiny"] = dataclasses.replace(  # the tests' size
+PRESETS["tiny"] = dataclasses.replace(  # the tests' size; two cycles (the contract resumes one)
     PRESETS["quick"],
     grid_side=3,
     horizon=2,
@@ -99,7 +99,8 @@ PRESETS["tiny"] = dataclasses.replace(  # the tests' size
     random_playouts=40,
     proposer_playouts_per_cycle=20,
     collect_batch=20,
-    max_cycles=1,
+    min_cycles=2,
+    max_cycles=2,
     predictor_hidden=32,
     proposer_hidden=16,
     predictor_epochs_first=3,
