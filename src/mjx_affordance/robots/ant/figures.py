@@ -66,7 +66,7 @@ def plot_training_curves(config, history: list[dict], path) -> pathlib.Path:
     )  # fmt: skip
     error = viz.Curve(
         "predictor_train_mse", f"predictor error over its {config.state_size} sensors",
-        "MSE (sensors: 0.1 x xyz, 2 x quat, 2 x angles, 0.2 x velocity)", "predictor epochs",
+        "MSE (scaled sensors, constants.py)", "predictor epochs",
         label="training (epoch mean)", stage_key="predictor_test_mse",
         stage_label="held-out, after the cycle",
     )  # fmt: skip
