@@ -85,3 +85,11 @@ def test_the_brax_env_steps_a_time_point():
     state = jax.jit(env.step)(state, jnp.full((env.action_size,), 0.2))
     assert np.all(np.isfinite(state.obs)) and state.info["displacement"].shape == (2,)
     assert isinstance(state.pipeline_state, mjx.Data)
+
+
+def test_the_demo_draws_random_torque_patterns(tmp_path):
+    from mjx_affordance import registry
+
+    values = registry.get("ant").demo(jax.random.key(0), tmp_path, samples=4)
+    assert (tmp_path / "ant_trajectories.png").is_file()
+    assert 0 < values["ant_displacement_median"] <= values["ant_displacement_max"] < 10
