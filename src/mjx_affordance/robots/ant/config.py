@@ -60,13 +60,14 @@ class AntConfig(HexapodConfig):
 
 
 PRESETS = {
-    # One GPU (unmeasured): the hexapod paper preset's data sizes and stop rule, the controller's
-    # own walks as data, 96 hull targets.
+    # One GPU (unmeasured): the hexapod paper preset's data sizes and stop rule (10 000 random
+    # playouts, then 1000 proposer and 1000 walk playouts a cycle, up to 12 cycles), a 9 x 9 grid,
+    # 96 hull targets. The hexapod's took 6 min on an H100 with time points of 200 steps; the
+    # Ant's are 100 steps of a smaller model.
     "paper": AntConfig(
         walk_playouts_per_cycle=1000,
         max_cycles=12,
         fold_tolerance=0.1,
-        collect_batch=2000,
     ),
     # A 2-core CPU in <= 10 min (C MuJoCo physics): 7 x 7 grid, smaller networks and data.
     "quick": AntConfig(
