@@ -205,7 +205,7 @@ class Simulator:
 
         Args:
           data_batch: W worlds' data (leaves [W, ...]), e.g. from :meth:`start_batch`.
-          actions: [W, 24] clock coefficients.
+          actions: [W, 24] torque-pattern coefficients.
 
         Returns:
           The data after the time point and its sensors [W, 14], ABSOLUTE (make them relative
