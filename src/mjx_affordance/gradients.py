@@ -7,8 +7,10 @@ The MJX modes differentiate a model copy whose constraint solver reverse mode ca
 
 - ``learned``: forward and backward through the predictor (the paper).
 - ``true``: forward and backward through MJX, with the differentiable model copy
-  (``opt.iterations = solver_iterations``, ``ls_iterations``): MJX's accurate solver is a
-  ``while_loop``, which reverse mode cannot differentiate.
+  (``opt.iterations = solver_iterations``, ``ls_iterations``) stepped by ``solver.step``:
+  MJX's solver is a ``while_loop``, which reverse mode cannot differentiate, so the copy's solver
+  runs as a scan (``solver.py``). With ONE iteration (the former default) the solver does not
+  converge on contacts and the rollouts blow up (``results/true-gradients-cpu/``).
 - ``hybrid``: decoupled backpropagation (DMO, Amigo et al., CoRL 2025): the values are the TRUE
   outcomes of the accurate solver, the gradients the predictor's Jacobians at the true states:
   ``next = predicted + stop_gradient(true - predicted)`` (:func:`straight_through`).
@@ -37,9 +39,13 @@ class GradientOptions:
     """How gradients flow through MJX (static structure: changing a field retraces).
 
     Attributes:
-      solver_iterations: ``opt.iterations`` of the differentiable model copy. Must be 1: with more,
-        MJX's solver is a ``while_loop``, which reverse mode cannot differentiate.
-      ls_iterations: its line-search steps (MJCFs: 8); fewer make the backward pass cheaper.
+      solver_iterations: ``opt.iterations`` of the differentiable model copy (the MJCFs: 8),
+        unrolled as a scan that stops working once the solver has converged (``solver.py``):
+        the values are the accurate solver's. 1 is MJX's single unconditional iteration, cheaper
+        but unconverged on contacts: the arm penetrates obstacles by 1-3 units and blows up,
+        and 4 iterations gave finite gradients of norm up to 5e6 where 8 gave at most 25
+        (``results/true-gradients-cpu/``).
+      ls_iterations: its line-search steps (the MJCFs: 8).
       float64: run the physics in float64 (outputs come back in the networks' dtype). Needs
         ``jax_enable_x64``; analytical gradients of long rollouts are much better in float64
         (MJX APG tutorial, brax APG's ``use_float64``).
@@ -64,8 +70,8 @@ class GradientOptions:
         from the accurate state).
     """
 
-    solver_iterations: int = 1
-    ls_iterations: int = 4
+    solver_iterations: int = 8
+    ls_iterations: int = 8
     float64: bool = False
     clip_norm: float | None = None
     nan_to_zero: bool = True
@@ -76,10 +82,9 @@ class GradientOptions:
 
     def validate(self) -> "GradientOptions":
         """Raises ValueError naming the first bad field."""
-        if self.solver_iterations != 1:
+        if not isinstance(self.solver_iterations, int) or self.solver_iterations < 1:
             raise ValueError(
-                f"solver_iterations must be 1 (reverse mode cannot differentiate MJX's solver "
-                f"while_loop), got {self.solver_iterations}"
+                f"solver_iterations must be an integer >= 1, got {self.solver_iterations!r}"
             )
         if not isinstance(self.ls_iterations, int) or self.ls_iterations < 1:
             raise ValueError(f"ls_iterations must be an integer >= 1, got {self.ls_iterations}")

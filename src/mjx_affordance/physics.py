@@ -89,7 +89,9 @@ def hold_ctrl(
     return jax.lax.scan(body, data.replace(ctrl=ctrl), None, length=n_steps)
 
 
-def step_force_limited(model: mjx.Model, data: mjx.Data) -> mjx.Data:
+def step_force_limited(
+    model: mjx.Model, data: mjx.Data, forward: Callable = mjx.forward
+) -> mjx.Data:
     """One ``mjx.step`` (implicitfast) that treats force-clamped actuators as C MuJoCo does.
 
     The implicitfast integrator folds an actuator's velocity gain (a position servo's ``kv``) into
@@ -101,6 +103,9 @@ def step_force_limited(model: mjx.Model, data: mjx.Data) -> mjx.Data:
     ``mjx.implicit``, which reproduces C MuJoCo's rule (checked in
     tests/robots/hexapod/test_env.py).
 
+    Args:
+      forward: ``mjx.forward``, or ``solver.forward`` (differentiable for any solver iterations).
+
     Raises:
       ValueError: the model does not use the implicitfast integrator.
     """
@@ -108,7 +113,7 @@ def step_force_limited(model: mjx.Model, data: mjx.Data) -> mjx.Data:
         raise ValueError(
             f"step_force_limited needs integrator implicitfast, got {model.opt.integrator}"
         )
-    data = mjx.forward(model, data)
+    data = forward(model, data)
     force = data.actuator_force
     low, high = model.actuator_forcerange[:, 0], model.actuator_forcerange[:, 1]
     clamped = np.asarray(model.actuator_forcelimited, bool) & ((force <= low) | (force >= high))

@@ -439,8 +439,8 @@ def test_bad_options_and_modes_fail_before_compiling():
         reacher_dynamics.make_rollout("adjoint")
     with pytest.raises(ValueError, match="needs the physics"):
         hexapod_dynamics.make_rollout("true", 2)
-    with pytest.raises(ValueError, match="solver_iterations must be 1"):
-        gradients.GradientOptions(solver_iterations=8).validate()
+    with pytest.raises(ValueError, match="solver_iterations must be an integer >= 1"):
+        gradients.GradientOptions(solver_iterations=0).validate()
     with pytest.raises(ValueError, match="segment must be"):
         gradients.GradientOptions(segment=0).validate()
     with jax.enable_x64(False), pytest.raises(ValueError, match="jax_enable_x64"):

@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import mujoco
 from mujoco import mjx
 
-from mjx_affordance import gradients, types
+from mjx_affordance import gradients, solver, types
 from mjx_affordance import physics as physics_lib
 from mjx_affordance.robots.hexapod import constants as HC
 from mjx_affordance.robots.hexapod import env, learner, networks
@@ -127,11 +127,15 @@ def differentiable(
     )
 
 
-def _time_point(model: mjx.Model, data: mjx.Data, action, n_substeps: int, dt: float, remat):
+def _time_point(
+    model: mjx.Model, data: mjx.Data, action, n_substeps: int, dt: float, remat, differentiable
+):
     """ONE world, one time point of the clock gait ``action`` [36] (env.simulate_action with
-    a free number of substeps and an optionally rematerialised step)."""
+    a free number of substeps and an optionally rematerialised step; ``differentiable``: with
+    the constraint solver reverse mode can follow, ``solver.forward``)."""
     targets = env.clock_targets(action, n_substeps, dt).astype(data.qpos.dtype)
-    step = gradients.step_fn(physics_lib.step_force_limited, remat)
+    forward = solver.forward if differentiable else mjx.forward
+    step = gradients.step_fn(lambda m, d: physics_lib.step_force_limited(m, d, forward), remat)
     data, _ = physics_lib.run_ctrl(model, data, targets, step=step)
     return data
 
@@ -228,9 +232,9 @@ def make_rollout(
     if physics is None:
         raise ValueError(f"the {mode} mode needs the physics (dynamics.differentiable)")
     n, dt, remat = physics.n_substeps, physics.dt, options.remat
-    accurate = lambda d, a: _time_point(physics.accurate, d, a, n, dt, remat=False)
+    accurate = lambda d, a: _time_point(physics.accurate, d, a, n, dt, False, False)
     differentiable_step = gradients.guard_gradient(
-        lambda d, a: _time_point(physics.differentiable, d, a, n, dt, remat), options
+        lambda d, a: _time_point(physics.differentiable, d, a, n, dt, remat, True), options
     )
     dtype = physics.accurate.body_mass.dtype
 

@@ -26,7 +26,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from mjx_affordance import gradients, physics, sharding
+from mjx_affordance import gradients, physics, sharding, solver
 from mjx_affordance.robots.reacher import constants as RC
 from mjx_affordance.robots.reacher import env
 
@@ -225,6 +225,6 @@ def reach_outcome(model: mjx.Model, scene: env.Scene, action, n_substeps: int, r
     data = data.replace(mocap_pos=scene.mocap_pos.astype(data.mocap_pos.dtype))
     data = mjx.kinematics(model, data)
     data = data.replace(ctrl=jnp.clip(action, -1.0, 1.0).astype(data.qpos.dtype))
-    step = gradients.step_fn(mjx.step, remat)
+    step = gradients.step_fn(solver.step, remat)  # mjx.step, differentiable (solver.py)
     data, _ = jax.lax.scan(lambda d, _: (step(model, d), None), data, None, length=n_substeps)
     return env.outcome(data).astype(action.dtype)

@@ -1,0 +1,74 @@
+"""solver.py: the differentiable constraint solver against mjx.step, and the true mode's physics
+gradient against central finite differences, on the arm pressing into an obstacle.
+
+The configuration is the one the reacher's true mode trains through (arm.xml, its solver
+settings, ``sim.differentiable`` with the default GradientOptions, ``sim.reach_outcome``), in
+float64 and for 20 of a reach's 100 substeps: a sphere placed against the upright arm keeps
+contacts active from the first step, and the servos push segment 2 into it.
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from mujoco import mjx
+
+from mjx_affordance import gradients, solver
+from mjx_affordance.robots.reacher import env as reacher
+from mjx_affordance.robots.reacher import sim as reacher_sim
+
+N_SUBSTEPS = 20
+# pivot2 (about y) at +0.6 tilts the arm towards +x, into the sphere.
+ACTION = np.array([0.1, 0.6, -0.2, 0.3, 0.2, -0.1, 0.4, 0.2])
+
+
+@pytest.fixture(scope="module", autouse=True)
+def x64():
+    with jax.enable_x64(True):
+        yield
+
+
+def _scene() -> reacher.Scene:
+    """Sphere 0 (radius 4) at x = 4.3 beside the upright arm (capsules of radius 0.5 at x = 0):
+    0.2 units of penetration at rest."""
+    positions = jnp.zeros((5, 3)).at[0].set(jnp.asarray([4.3, 0.0, 5.0]))
+    present = jnp.zeros(5, bool).at[0].set(True)
+    return reacher.scene_from_objects(positions, jnp.ones(5, bool), present)
+
+
+def _start(model: mjx.Model) -> mjx.Data:
+    data = reacher_sim.physics.cast(mjx.make_data(model), jnp.float64)
+    data = data.replace(mocap_pos=_scene().mocap_pos.astype(jnp.float64))
+    return mjx.kinematics(model, data).replace(ctrl=jnp.asarray(ACTION))
+
+
+def test_step_matches_mjx_step_with_contacts():
+    physics = reacher_sim.differentiable(gradients.GradientOptions(float64=True))
+    model = physics.differentiable
+
+    def run(step):
+        body = lambda d, _: (step(model, d), (d.qpos, d._impl.contact.dist))
+        return jax.lax.scan(body, _start(model), None, length=N_SUBSTEPS)[1]
+
+    (qpos, dist), (expected_qpos, _) = jax.jit(lambda: (run(solver.step), run(mjx.step)))()
+    assert np.min(dist) < 0  # in contact
+    np.testing.assert_allclose(qpos, expected_qpos, atol=1e-10)
+
+
+def test_reach_gradient_matches_finite_differences_through_contacts():
+    physics = reacher_sim.differentiable(gradients.GradientOptions(float64=True))
+    weights = jnp.asarray(np.random.default_rng(0).normal(size=24))
+    loss = jax.jit(
+        lambda a: jnp.vdot(
+            weights,
+            reacher_sim.reach_outcome(physics.differentiable, _scene(), a, N_SUBSTEPS, True),
+        )
+    )
+    grad = jax.jit(jax.grad(lambda a: loss(a)))(jnp.asarray(ACTION))
+    assert np.all(np.isfinite(grad))
+    eps = 1e-6
+    numeric = [
+        (loss(jnp.asarray(ACTION + eps * e)) - loss(jnp.asarray(ACTION - eps * e))) / (2 * eps)
+        for e in np.eye(8)
+    ]
+    np.testing.assert_allclose(grad, numeric, rtol=1e-4, atol=1e-6 * np.max(np.abs(numeric)))
