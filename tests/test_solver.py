@@ -58,17 +58,17 @@ def test_step_matches_mjx_step_with_contacts():
 def test_reach_gradient_matches_finite_differences_through_contacts():
     physics = reacher_sim.differentiable(gradients.GradientOptions(float64=True))
     weights = jnp.asarray(np.random.default_rng(0).normal(size=24))
-    loss = jax.jit(
-        lambda a: jnp.vdot(
-            weights,
-            reacher_sim.reach_outcome(physics.differentiable, _scene(), a, N_SUBSTEPS, True),
+
+    def loss(action):
+        outcome = reacher_sim.reach_outcome(
+            physics.differentiable, _scene(), action, N_SUBSTEPS, True
         )
-    )
-    grad = jax.jit(jax.grad(lambda a: loss(a)))(jnp.asarray(ACTION))
-    assert np.all(np.isfinite(grad))
+        return jnp.vdot(weights, outcome)
+
+    value_and_grad = jax.jit(jax.value_and_grad(loss))  # one program for both
+    _, grad = value_and_grad(jnp.asarray(ACTION))
+    assert np.all(np.isfinite(grad)) and np.max(np.abs(grad)) > 0
     eps = 1e-6
-    numeric = [
-        (loss(jnp.asarray(ACTION + eps * e)) - loss(jnp.asarray(ACTION - eps * e))) / (2 * eps)
-        for e in np.eye(8)
-    ]
+    at = lambda e: float(value_and_grad(jnp.asarray(ACTION + e))[0])
+    numeric = [(at(eps * e) - at(-eps * e)) / (2 * eps) for e in np.eye(8)]
     np.testing.assert_allclose(grad, numeric, rtol=1e-4, atol=1e-6 * np.max(np.abs(numeric)))

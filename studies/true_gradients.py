@@ -1,0 +1,183 @@
+"""Where the reacher's true-mode gradients go non-finite, and whether the unrolled solver fixes it.
+
+Compares two differentiable model copies of arm.xml (float32, a full reach of 100 substeps, the
+true mode's own ``sim.reach_outcome`` step sequence):
+
+- ``it1_ls4``: the former default, ``opt.iterations = 1`` (MJX's single unconditional Newton
+  iteration) with 4 line-search steps;
+- ``it8_ls8``: the MJCF's 8 iterations and 8 line-search steps, unrolled as a scan (solver.py),
+  the new default.
+
+Part 1, ``worlds``: random reaches, U(-1, 1) actions, in the free scene (half of the joints'
+targets exactly at their +-1 rad limits) and in obstacle scenes (1-5 obstacles). Per world: is the
+tip finite, is its vector-Jacobian product (random cotangent, no guard) finite, the first step with
+|qvel| > 1e3 or a non-finite qvel, the closest contact over the reach
+(``contact.dist``, negative: penetration).
+
+Part 2, ``proposer``: the proposer loss's gradient, exactly as a true-mode update computes it
+(``dynamics.make_rollout("true")``, ``learner.proposer_loss``, the tiny preset's networks and
+5 x 5 grid, the default guard), for ``draws`` random parameter draws (proposer weights at 3x the
+init scale, so that the grid's actions spread over the action box as trained proposers' do), each
+on one scene of a training pool (0-5 obstacles). A non-finite gradient is a skipped update.
+
+Writes ``metrics.json`` to the output directory. On a 2-core CPU both parts take about 25 minutes
+(mostly compiles).
+
+Example:
+  python studies/true_gradients.py results/true-gradients-cpu --draws 12
+"""
+
+import argparse
+import functools
+import json
+import pathlib
+import time
+
+from mjx_affordance import platform
+
+platform.configure()
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+from mujoco import mjx  # noqa: E402
+
+from mjx_affordance import gradients, physics, registry, solver  # noqa: E402
+from mjx_affordance.robots.reacher import dynamics, env, learner, sim  # noqa: E402
+
+SETTINGS = {"it1_ls4": (1, 4), "it8_ls8": (8, 8)}
+QVEL_BLOWUP = 1e3  # rad/s; the servos settle every joint at well under 10 rad/s
+
+
+def _reach(model: mjx.Model, scene, action, n_substeps: int):
+    """sim.reach_outcome's tip [3], with the largest |qvel| [n] and closest contact [n] per step."""
+    data = physics.cast(mjx.make_data(model), model.body_mass.dtype)
+    data = data.replace(mocap_pos=scene.mocap_pos.astype(data.mocap_pos.dtype))
+    data = mjx.kinematics(model, data).replace(ctrl=jnp.clip(action, -1.0, 1.0))
+    step = gradients.step_fn(solver.step, True)
+
+    def body(d, _):
+        d = step(model, d)
+        return d, (jnp.max(jnp.abs(d.qvel)), jnp.min(d._impl.contact.dist))
+
+    data, (qvel, dist) = jax.lax.scan(body, data, None, length=n_substeps)
+    return env.outcome(data)[learner.TIP], (qvel, dist)
+
+
+def _tip_and_vjp(model: mjx.Model, n_substeps: int, scene, action, cotangent):
+    """ONE world: (tip [3], its VJP with ``cotangent`` [3] w.r.t. the action [8], _reach's aux)."""
+    (tip, aux), vjp = jax.vjp(lambda a: _reach(model, scene, a, n_substeps), action)
+    return tip, vjp((cotangent, jax.tree.map(jnp.zeros_like, aux)))[0], aux
+
+
+def worlds(n: int, n_substeps: int) -> dict:
+    """Part 1 (module docstring): per setting and scene kind, counts over n worlds each."""
+    a_key, sat_key, scene_key, v_key = jax.random.split(jax.random.key(0), 4)
+    actions = jax.random.uniform(a_key, (2 * n, 8), minval=-1.0, maxval=1.0)
+    at_limit = jax.random.bernoulli(sat_key, 0.5, (2 * n, 8)) & (jnp.arange(2 * n) < n)[:, None]
+    actions = jnp.where(at_limit, jnp.sign(actions), actions)
+    free = jax.tree.map(lambda x: jnp.repeat(x[None], n, 0), env.empty_scene())
+    scenes = jax.tree.map(
+        lambda x, y: jnp.concatenate([x, y]), free, sim.sample_scenes(scene_key, n, 1)
+    )
+    cotangents = jax.random.normal(v_key, (2 * n, 3))
+    base = sim.differentiable(gradients.GradientOptions()).accurate
+    out = {}
+    for name, (iterations, ls) in SETTINGS.items():
+        model = base.replace(opt=base.opt.replace(iterations=iterations, ls_iterations=ls))
+
+        one = functools.partial(_tip_and_vjp, model, n_substeps)
+        start = time.perf_counter()
+        tip, grad, (qvel, dist) = jax.jit(jax.vmap(one))(scenes, actions, cotangents)
+        seconds = time.perf_counter() - start
+        tip, grad, qvel, dist = map(np.asarray, (tip, grad, qvel, dist))
+        bad = ~np.isfinite(qvel) | (qvel > QVEL_BLOWUP)
+        first = np.where(bad.any(1), bad.argmax(1), -1)
+        for kind, rows in (("free", slice(0, n)), ("obstacles", slice(n, 2 * n))):
+            finite = np.isfinite(grad[rows]).all(1)
+            norms = np.linalg.norm(grad[rows][finite], axis=1)
+            out[f"{name}/{kind}"] = {
+                "worlds": n,
+                "tip_finite": int(np.isfinite(tip[rows]).all(1).sum()),
+                "vjp_finite": int(finite.sum()),
+                "blowup_worlds": int((first[rows] >= 0).sum()),
+                "blowup_first_steps": sorted(int(s) for s in first[rows] if s >= 0),
+                # The closest contact over the reach (negative: penetration), median and min.
+                "min_contact_dist_median": float(np.median(np.nanmin(dist[rows], 1))),
+                "min_contact_dist_min": float(np.nanmin(dist[rows])),
+                "vjp_norm_median": float(np.median(norms)) if finite.any() else None,
+                "vjp_norm_max": float(np.max(norms)) if finite.any() else None,
+                "seconds_with_compile": round(seconds, 1),
+            }
+            print(name, kind, out[f"{name}/{kind}"], flush=True)
+    return out
+
+
+def _proposer_grad(model, config, rollout, params: dict, image, scene):
+    """The proposer loss's gradient for ONE scene (a batch of one): learner.proposer_loss."""
+    add_batch = lambda tree: jax.tree.map(lambda leaf: leaf[None], tree)
+    return jax.grad(learner.proposer_loss, argnums=1, has_aux=True)(
+        model, params["proposer"], params["predictor"], image[None], config, add_batch(scene),
+        rollout,
+    )[0]  # fmt: skip
+
+
+def proposer(draws: int) -> dict:
+    """Part 2 (module docstring): per setting, non-finite proposer gradients over the draws."""
+    config = registry.config("reacher", "tiny", dynamics="true")
+    model = learner.make_model(config)
+    pool_key, param_key = jax.random.split(jax.random.key(1))
+    scenes = sim.sample_scenes(pool_key, draws)
+    images = sim.Simulator("mjx", batch=draws).images(scenes)
+    obstacles = np.asarray(scenes.active).sum(1)
+    keys = jax.random.split(param_key, draws)
+    params = jax.vmap(lambda k: learner.init_params(model, k))(keys)
+    params["proposer"] = jax.tree.map(lambda x: 3.0 * x, params["proposer"])
+    out = {"obstacles_per_scene": obstacles.tolist()}
+    for name, (iterations, ls) in SETTINGS.items():
+        options = gradients.GradientOptions(solver_iterations=iterations, ls_iterations=ls)
+        rollout = dynamics.make_rollout("true", sim.differentiable(options), options)
+
+        grad = functools.partial(_proposer_grad, model, config, rollout)
+        start = time.perf_counter()
+        g = jax.jit(jax.vmap(grad))(params, images, scenes)
+        seconds = time.perf_counter() - start
+        leaves = [np.asarray(x).reshape(draws, -1) for x in jax.tree.leaves(g)]
+        flat = np.concatenate(leaves, axis=1)
+        finite = np.isfinite(flat).all(1)
+        norms = np.linalg.norm(flat[finite], axis=1)
+        out[name] = {
+            "draws": draws,
+            "skipped": int((~finite).sum()),
+            "skipped_free": int((~finite & (obstacles == 0)).sum()),
+            "free_draws": int((obstacles == 0).sum()),
+            "grad_norm_median": float(np.median(norms)) if finite.any() else None,
+            "grad_norm_max": float(np.max(norms)) if finite.any() else None,
+            "seconds_with_compile": round(seconds, 1),
+        }
+        print(name, out[name], flush=True)
+    return out
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("out", help="output directory (metrics.json)")
+    parser.add_argument("--worlds", type=int, default=50, help="worlds per scene kind, part 1")
+    parser.add_argument("--draws", type=int, default=12, help="parameter draws, part 2")
+    parser.add_argument("--substeps", type=int, default=100, help="steps per reach, part 1")
+    parser.add_argument("--parts", nargs="+", default=["worlds", "proposer"])
+    args = parser.parse_args()
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "metrics.json"
+    metrics = json.loads(path.read_text()) if path.exists() else {}
+    if "worlds" in args.parts:
+        metrics["worlds"] = worlds(args.worlds, args.substeps)
+    if "proposer" in args.parts:
+        metrics["proposer"] = proposer(args.draws)
+    metrics["versions"] = {"jax": jax.__version__, "device": jax.devices()[0].device_kind}
+    path.write_text(json.dumps(metrics, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
