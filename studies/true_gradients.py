@@ -20,6 +20,11 @@ Part 2, ``proposer``: the proposer loss's gradient, exactly as a true-mode updat
 init scale, so that the grid's actions spread over the action box as trained proposers' do), each
 on one scene of a training pool (0-5 obstacles). A non-finite gradient is a skipped update.
 
+Part 3, ``hexapod``: forward only, the hexapod's copies (hexapod.xml's 8/8 as the reference and
+1/4) from the settled state through the paper's 5 time points of random clock gaits (half at
+the random data's U(-0.25, 0.25) coefficients, half at U(-1, 1)): worlds whose |qvel| exceeds 1e3
+or goes non-finite, and how far the final body position of the 1/4 copy lands from the 8/8 one's.
+
 Writes ``metrics.json`` to the output directory. On a 2-core CPU both parts take about 25 minutes
 (mostly compiles).
 
@@ -43,6 +48,7 @@ import numpy as np  # noqa: E402
 from mujoco import mjx  # noqa: E402
 
 from mjx_affordance import gradients, physics, registry, solver  # noqa: E402
+from mjx_affordance.robots.hexapod import env as hexapod_env  # noqa: E402
 from mjx_affordance.robots.reacher import dynamics, env, learner, sim  # noqa: E402
 
 SETTINGS = {"it1_ls4": (1, 4), "it8_ls8": (8, 8)}
@@ -159,13 +165,64 @@ def proposer(draws: int) -> dict:
     return out
 
 
+def _walk(model: mjx.Model, start: mjx.Data, actions):
+    """ONE hexapod world through T time points of actions [T, 36] (the true mode's step):
+    (body xy [T, 2], largest |qvel| [T], closest contact [T]) after each time point."""
+
+    def time_point(data, action):
+        targets = hexapod_env.clock_targets(action).astype(data.qpos.dtype)
+        step = lambda d, ctrl: physics.step_force_limited(model, d.replace(ctrl=ctrl))
+        body = lambda d, ctrl: (
+            step(d, ctrl),
+            (jnp.max(jnp.abs(d.qvel)), jnp.min(d._impl.contact.dist)),
+        )
+        data, (qvel, dist) = jax.lax.scan(body, data, targets)
+        return data, (data.qpos[:2], jnp.max(qvel), jnp.min(dist))
+
+    return jax.lax.scan(time_point, start, actions)[1]
+
+
+def hexapod(n: int, horizon: int) -> dict:
+    """Part 3 (module docstring): forward blow-ups of the hexapod's two copies, n worlds."""
+    base = hexapod_env.make_model()
+    start = hexapod_env.settled_data(base)
+    scales = jnp.where(jnp.arange(n) < n // 2, 0.25, 1.0)[:, None, None]
+    actions = scales * jax.random.uniform(jax.random.key(2), (n, horizon, 36), minval=-1.0)
+    out, xy_ref = {}, None
+    for name, (iterations, ls) in reversed(SETTINGS.items()):  # the accurate one first
+        model = base.replace(opt=base.opt.replace(iterations=iterations, ls_iterations=ls))
+        start_time = time.perf_counter()
+        xy, qvel, dist = jax.jit(jax.vmap(functools.partial(_walk, model, start)))(actions)
+        seconds = time.perf_counter() - start_time
+        xy, qvel, dist = map(np.asarray, (xy, qvel, dist))
+        xy_ref = xy if xy_ref is None else xy_ref
+        bad = ~np.isfinite(qvel) | (qvel > QVEL_BLOWUP)
+        gap = np.linalg.norm(xy[:, -1] - xy_ref[:, -1], axis=-1)
+        out[name] = {
+            "worlds": n,
+            "horizon": horizon,
+            "blowup_worlds": int(bad.any(1).sum()),
+            "blowup_first_time_points": sorted(
+                int(t) for t in np.where(bad.any(1), bad.argmax(1), -1) if t >= 0
+            ),
+            "final_xy_finite": int(np.isfinite(xy[:, -1]).all(1).sum()),
+            "max_qvel_median": float(np.nanmedian(qvel.max(1))),
+            "min_contact_dist_min": float(np.nanmin(dist)),
+            "final_xy_gap_to_it8_median": float(np.nanmedian(gap)),
+            "seconds_with_compile": round(seconds, 1),
+        }
+        print("hexapod", name, out[name], flush=True)
+    return out
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("out", help="output directory (metrics.json)")
     parser.add_argument("--worlds", type=int, default=50, help="worlds per scene kind, part 1")
     parser.add_argument("--draws", type=int, default=12, help="parameter draws, part 2")
     parser.add_argument("--substeps", type=int, default=100, help="steps per reach, part 1")
-    parser.add_argument("--parts", nargs="+", default=["worlds", "proposer"])
+    parser.add_argument("--hexapod-worlds", type=int, default=16, help="worlds, part 3")
+    parser.add_argument("--parts", nargs="+", default=["worlds", "proposer", "hexapod"])
     args = parser.parse_args()
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -175,6 +232,8 @@ def main():
         metrics["worlds"] = worlds(args.worlds, args.substeps)
     if "proposer" in args.parts:
         metrics["proposer"] = proposer(args.draws)
+    if "hexapod" in args.parts:
+        metrics["hexapod"] = hexapod(args.hexapod_worlds, 5)
     metrics["versions"] = {"jax": jax.__version__, "device": jax.devices()[0].device_kind}
     path.write_text(json.dumps(metrics, indent=1) + "\n")
 
