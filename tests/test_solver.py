@@ -13,13 +13,14 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
-from mjx_affordance import gradients, solver
+from mjx_affordance import gradients, platform, solver
 from mjx_affordance.robots.reacher import env as reacher
 from mjx_affordance.robots.reacher import sim as reacher_sim
 
 N_SUBSTEPS = 20
 # pivot2 (about y) at +0.6 tilts the arm towards +x, into the sphere.
 ACTION = np.array([0.1, 0.6, -0.2, 0.3, 0.2, -0.1, 0.4, 0.2])
+_FAST = platform.FAST_COMPILE_OPTIONS  # XLA's lowest optimisation effort: shorter compiles
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -42,6 +43,7 @@ def _start(model: mjx.Model) -> mjx.Data:
     return mjx.kinematics(model, data).replace(ctrl=jnp.asarray(ACTION))
 
 
+@pytest.mark.slow
 def test_step_matches_mjx_step_with_contacts():
     physics = reacher_sim.differentiable(gradients.GradientOptions(float64=True))
     model = physics.differentiable
@@ -50,11 +52,13 @@ def test_step_matches_mjx_step_with_contacts():
         body = lambda d, _: (step(model, d), (d.qpos, d._impl.contact.dist))
         return jax.lax.scan(body, _start(model), None, length=N_SUBSTEPS)[1]
 
-    (qpos, dist), (expected_qpos, _) = jax.jit(lambda: (run(solver.step), run(mjx.step)))()
+    both = jax.jit(lambda: (run(solver.step), run(mjx.step)), compiler_options=_FAST)
+    (qpos, dist), (expected_qpos, _) = both()
     assert np.min(dist) < 0  # in contact
     np.testing.assert_allclose(qpos, expected_qpos, atol=1e-10)
 
 
+@pytest.mark.slow
 def test_reach_gradient_matches_finite_differences_through_contacts():
     physics = reacher_sim.differentiable(gradients.GradientOptions(float64=True))
     weights = jnp.asarray(np.random.default_rng(0).normal(size=24))
@@ -65,7 +69,7 @@ def test_reach_gradient_matches_finite_differences_through_contacts():
         )
         return jnp.vdot(weights, outcome)
 
-    value_and_grad = jax.jit(jax.value_and_grad(loss))  # one program for both
+    value_and_grad = jax.jit(jax.value_and_grad(loss), compiler_options=_FAST)  # one program
     _, grad = value_and_grad(jnp.asarray(ACTION))
     assert np.all(np.isfinite(grad)) and np.max(np.abs(grad)) > 0
     eps = 1e-6
