@@ -25,6 +25,9 @@ Part 3, ``hexapod``: forward only, the hexapod's copies (hexapod.xml's 8/8 as th
 the random data's U(-0.25, 0.25) coefficients, half at U(-1, 1)): worlds whose |qvel| exceeds 1e3
 or goes non-finite, and how far the final body position of the 1/4 copy lands from the 8/8 one's.
 
+Part 4, ``trace`` (not among the default parts): Part 1's obstacle world that blows up first in the
+1/4 copy, stepped one jitted ``solver.step`` at a time up to the first non-finite field.
+
 Writes ``metrics.json`` to the output directory. On a 2-core CPU both parts take about 25 minutes
 (mostly compiles).
 
@@ -165,6 +168,46 @@ def proposer(draws: int) -> dict:
     return out
 
 
+def _field(data: mjx.Data, name: str) -> np.ndarray:
+    """``data.<name>`` for a dotted name (``_impl.efc_force``)."""
+    return np.asarray(functools.reduce(getattr, name.split("."), data))
+
+
+def trace(n: int, n_substeps: int) -> dict:
+    """Part 4 (module docstring): Part 1's first obstacle world to blow up in the 1/4 copy, one
+    jitted step at a time, with the state before and after each step up to the first NaN."""
+    a_key, sat_key, scene_key, _ = jax.random.split(jax.random.key(0), 4)
+    actions = jax.random.uniform(a_key, (2 * n, 8), minval=-1.0, maxval=1.0)[n:]
+    scenes = sim.sample_scenes(scene_key, n, 1)
+    base = sim.differentiable(gradients.GradientOptions()).accurate
+    model = base.replace(opt=base.opt.replace(iterations=1, ls_iterations=4))
+    _, (qvel, _) = jax.jit(jax.vmap(lambda s, a: _reach(model, s, a, n_substeps)))(scenes, actions)
+    bad = ~np.isfinite(np.asarray(qvel)) | (np.asarray(qvel) > QVEL_BLOWUP)
+    world = int(np.argmin(np.where(bad.any(1), bad.argmax(1), n_substeps)))
+    scene = jax.tree.map(lambda x: x[world], scenes)
+    data = physics.cast(mjx.make_data(model), model.body_mass.dtype)
+    data = data.replace(mocap_pos=scene.mocap_pos)
+    data = mjx.kinematics(model, data).replace(ctrl=jnp.clip(actions[world], -1.0, 1.0))
+    step = jax.jit(solver.step)
+    fields = ("qpos", "qvel", "qacc", "qacc_smooth", "qfrc_constraint", "_impl.efc_force")
+    rows = []
+    for t in range(n_substeps):
+        data = step(model, data)
+        get = functools.partial(_field, data)
+        row = {
+            "step": t,
+            "max_abs_qvel": float(np.max(np.abs(get("qvel")))),
+            "min_contact_dist": float(np.min(get("_impl.contact.dist"))),
+            "max_abs_efc_force": float(np.max(np.abs(get("_impl.efc_force")))),
+            "non_finite": [f for f in fields if not np.all(np.isfinite(get(f)))],
+        }
+        rows.append(row)
+        if row["non_finite"]:
+            break
+    print("trace world", world, rows[-4:], flush=True)
+    return {"world": world, "action": np.asarray(actions[world]).tolist(), "steps": rows}
+
+
 def _walk(model: mjx.Model, start: mjx.Data, actions):
     """ONE hexapod world through T time points of actions [T, 36] (the true mode's step):
     (body xy [T, 2], largest |qvel| [T], closest contact [T]) after each time point."""
@@ -232,6 +275,8 @@ def main():
         metrics["worlds"] = worlds(args.worlds, args.substeps)
     if "proposer" in args.parts:
         metrics["proposer"] = proposer(args.draws)
+    if "trace" in args.parts:
+        metrics["trace"] = trace(args.worlds, args.substeps)
     if "hexapod" in args.parts:
         metrics["hexapod"] = hexapod(args.hexapod_worlds, 5)
     metrics["versions"] = {"jax": jax.__version__, "device": jax.devices()[0].device_kind}
