@@ -148,9 +148,13 @@ def proposer(draws: int) -> dict:
         rollout = dynamics.make_rollout("true", sim.differentiable(options), options)
 
         grad = functools.partial(_proposer_grad, model, config, rollout)
+        program = jax.jit(jax.vmap(grad))
         start = time.perf_counter()
-        g = jax.jit(jax.vmap(grad))(params, images, scenes)
+        g = jax.block_until_ready(program(params, images, scenes))
         seconds = time.perf_counter() - start
+        start = time.perf_counter()
+        jax.block_until_ready(program(params, images, scenes))  # compiled: the run alone
+        run_seconds = time.perf_counter() - start
         leaves = [np.asarray(x).reshape(draws, -1) for x in jax.tree.leaves(g)]
         flat = np.concatenate(leaves, axis=1)
         finite = np.isfinite(flat).all(1)
@@ -163,6 +167,7 @@ def proposer(draws: int) -> dict:
             "grad_norm_median": float(np.median(norms)) if finite.any() else None,
             "grad_norm_max": float(np.max(norms)) if finite.any() else None,
             "seconds_with_compile": round(seconds, 1),
+            "seconds_compiled": round(run_seconds, 1),
         }
         print(name, out[name], flush=True)
     return out
