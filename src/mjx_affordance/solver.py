@@ -3,7 +3,7 @@
 MJX 3.17's ``solver.solve`` runs ONE Newton/CG iteration when ``opt.iterations == 1`` and a
 ``lax.while_loop`` otherwise, which reverse mode cannot differentiate. With one iteration the
 solver does not converge on stiff contacts: the arm's servos (kp up to 44 800) push a capsule
-1-3 units into an obstacle within 13-95 steps and the state blows up
+1-3 units into an obstacle within 11-95 steps and the state blows up
 (``results/true-gradients-cpu/``). :func:`solve` runs the same iterations (MJX's own body,
 convergence test and warmstart) as a ``lax.scan`` of ``opt.iterations`` steps that turn into
 no-ops once converged: MJX's ``_while_loop_scan``, which its line search already uses. Its values
