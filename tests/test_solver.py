@@ -1,0 +1,78 @@
+"""solver.py: the differentiable constraint solver against mjx.step, and the true mode's physics
+gradient against central finite differences, on the arm pressing into an obstacle.
+
+The configuration is the one the reacher's true mode trains through (arm.xml, its solver
+settings, ``sim.differentiable`` with the default GradientOptions, ``sim.reach_outcome``), in
+float64 and for 20 of a reach's 100 substeps: a sphere placed against the upright arm keeps
+contacts active from the first step, and the servos push segment 2 into it.
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from mujoco import mjx
+
+from mjx_affordance import gradients, platform, solver
+from mjx_affordance.robots.reacher import env as reacher
+from mjx_affordance.robots.reacher import sim as reacher_sim
+
+N_SUBSTEPS = 20
+# pivot2 (about y) at +0.6 tilts the arm towards +x, into the sphere.
+ACTION = np.array([0.1, 0.6, -0.2, 0.3, 0.2, -0.1, 0.4, 0.2])
+_FAST = platform.FAST_COMPILE_OPTIONS  # XLA's lowest optimisation effort: shorter compiles
+
+
+@pytest.fixture(scope="module", autouse=True)
+def x64():
+    with jax.enable_x64(True):
+        yield
+
+
+def _scene() -> reacher.Scene:
+    """Sphere 0 (radius 4) at x = 4.3 beside the upright arm (capsules of radius 0.5 at x = 0):
+    0.2 units of penetration at rest."""
+    positions = jnp.zeros((5, 3)).at[0].set(jnp.asarray([4.3, 0.0, 5.0]))
+    present = jnp.zeros(5, bool).at[0].set(True)
+    return reacher.scene_from_objects(positions, jnp.ones(5, bool), present)
+
+
+def _start(model: mjx.Model) -> mjx.Data:
+    data = reacher_sim.physics.cast(mjx.make_data(model), jnp.float64)
+    data = data.replace(mocap_pos=_scene().mocap_pos.astype(jnp.float64))
+    return mjx.kinematics(model, data).replace(ctrl=jnp.asarray(ACTION))
+
+
+@pytest.mark.slow
+def test_step_matches_mjx_step_with_contacts():
+    physics = reacher_sim.differentiable(gradients.GradientOptions(float64=True))
+    model = physics.differentiable
+
+    def run(step):
+        body = lambda d, _: (step(model, d), (d.qpos, d._impl.contact.dist))
+        return jax.lax.scan(body, _start(model), None, length=N_SUBSTEPS)[1]
+
+    both = jax.jit(lambda: (run(solver.step), run(mjx.step)), compiler_options=_FAST)
+    (qpos, dist), (expected_qpos, _) = both()
+    assert np.min(dist) < 0  # in contact
+    np.testing.assert_allclose(qpos, expected_qpos, atol=1e-10)
+
+
+@pytest.mark.slow
+def test_reach_gradient_matches_finite_differences_through_contacts():
+    physics = reacher_sim.differentiable(gradients.GradientOptions(float64=True))
+    weights = jnp.asarray(np.random.default_rng(0).normal(size=24))
+
+    def loss(action):
+        outcome = reacher_sim.reach_outcome(
+            physics.differentiable, _scene(), action, N_SUBSTEPS, True
+        )
+        return jnp.vdot(weights, outcome)
+
+    value_and_grad = jax.jit(jax.value_and_grad(loss), compiler_options=_FAST)  # one program
+    _, grad = value_and_grad(jnp.asarray(ACTION))
+    assert np.all(np.isfinite(grad)) and np.max(np.abs(grad)) > 0
+    eps = 1e-6
+    at = lambda e: float(value_and_grad(jnp.asarray(ACTION + e))[0])
+    numeric = [(at(eps * e) - at(-eps * e)) / (2 * eps) for e in np.eye(8)]
+    np.testing.assert_allclose(grad, numeric, rtol=1e-4, atol=1e-6 * np.max(np.abs(numeric)))
