@@ -36,7 +36,8 @@ _FIRST = (
     "robots/reacher/test_stages", "robots/hexapod/test_stages", "01_reacher", "02_hexapod",
     "03_learned_vs_true", "robots/test_dynamics", "04_rl_on_affordances", "rl/test_rl",
     "algorithm/test_train_dynamics", "test_sharding", "algorithm/test_reliability",
-    "test_contract",
+    "test_contract", "robots/ant/test_stages", "test_solver", "test_api",
+    "05_explore_a_shipped_model", "robots/ant/test_env",
 )  # fmt: skip
 _TESTS = pathlib.Path(__file__).parent
 
