@@ -85,6 +85,12 @@ class Simulator:
         ``policy_W{W}`` the closed-loop action program.
     """
 
+    # The body: its physics layer, action size and substeps a time point (a robot on the same
+    # machinery, the Ant, subclasses with its own).
+    worlds_class = worlds.Worlds
+    action_size = C.ACTION_SIZE
+    n_substeps = C.N_SUBSTEPS
+
     def __init__(
         self,
         config: HexapodConfig,
@@ -125,7 +131,7 @@ class Simulator:
 
     def _init_physics(self) -> None:
         """The physics layer (``worlds.Worlds`` of the config's backend) and its rest state."""
-        self.worlds = worlds.Worlds(self.config.sim_backend, self.config.sensor_velocity)
+        self.worlds = self.worlds_class(self.config.sim_backend, self.config.sensor_velocity)
         self.backend = self.worlds.backend
         self.model, self.world_group = self.worlds.model, self.worlds.world_group
         self.compile_seconds = self.worlds.compile_seconds  # the physics programs' and ours
@@ -223,7 +229,7 @@ class Simulator:
           [B, L, 24] after each time point, relative to the start.
         """
         scale = self.config.random_action_scale
-        shape = (self.batch, self.config.playout_length, C.ACTION_SIZE)
+        shape = (self.batch, self.config.playout_length, self.action_size)
         actions = jax.random.uniform(key, shape, minval=-scale, maxval=scale)
         data_batch, states = self.start_batch(self.batch), []
         for t in range(shape[1]):
@@ -264,7 +270,7 @@ class Simulator:
         """
         n = self.config.proposer_noise if noise is None else noise
         omegas = self.playout_omegas(key)
-        shape = (self.batch, self.config.playout_length, C.ACTION_SIZE)
+        shape = (self.batch, self.config.playout_length, self.action_size)
         noises = n * jax.random.uniform(jax.random.split(key)[1], shape, minval=-1.0, maxval=1.0)
         actions, states, _ = self._closed_loop(proposer_params, omegas, noises)
         return self.starts(self.batch), actions, states
@@ -322,11 +328,12 @@ class Simulator:
         """
         if horizon < 1:
             raise ValueError(f"horizon must be >= 1, got {horizon}")
-        if trajectory_every < 1 or C.N_SUBSTEPS % trajectory_every:
+        if trajectory_every < 1 or self.n_substeps % trajectory_every:
             raise ValueError(
-                f"trajectory_every must be >= 1 and divide {C.N_SUBSTEPS}, got {trajectory_every}"
+                f"trajectory_every must be >= 1 and divide {self.n_substeps}, got "
+                f"{trajectory_every}"
             )
-        noises = jnp.zeros((self.num_grid_points, horizon, C.ACTION_SIZE), jnp.float32)
+        noises = jnp.zeros((self.num_grid_points, horizon, self.action_size), jnp.float32)
         actions, states, qpos = self._closed_loop(proposer_params, self.grid, noises)
         qpos = qpos[:, trajectory_every - 1 :: trajectory_every]
         trajectory = qpos[..., :2] - self.start_xy
@@ -342,14 +349,14 @@ class Simulator:
         """The final in-plane displacements [W, 2] of the policies at any omegas [W, 2], closed
         loop on the true state from rest for ``horizon`` time points, without noise (the grid's
         :meth:`grid_outcomes` at other control points)."""
-        noises = jnp.zeros((omegas.shape[0], horizon, C.ACTION_SIZE), jnp.float32)
+        noises = jnp.zeros((omegas.shape[0], horizon, self.action_size), jnp.float32)
         _, _, qpos = self._closed_loop(proposer_params, omegas, noises)
         return qpos[:, -1, :2] - self.start_xy
 
     def policy_actions(self, proposer_params: Params, states: jax.Array, omegas: jax.Array):
         """Noise-free closed-loop actions [W, 36] from ABSOLUTE states [W, 24] (the proposer
         sees xy relative to the rest state) at control points omegas [W, 2]."""
-        zeros = jnp.zeros((omegas.shape[0], C.ACTION_SIZE), jnp.float32)
+        zeros = jnp.zeros((omegas.shape[0], self.action_size), jnp.float32)
         return self._actions(proposer_params, states, omegas, zeros)
 
     def continued_outcomes(
