@@ -23,9 +23,12 @@ OUTCOME_SIZE = 2
 class HexapodAffordances(types.Affordances):
     """The hexapod's :class:`types.Affordances` of trained ``params``."""
 
+    # The body's simulator (a robot on the same machinery, the Ant, subclasses with its own).
+    make_simulator = staticmethod(sim.make_simulator)
+
     def __init__(self, config: HexapodConfig, model: learner.HexapodModel, params: dict):
         self.config, self.model, self.params = config, model, params
-        self.simulator = sim.make_simulator(config, model.nets.proposer.apply, model.grid)
+        self.simulator = self.make_simulator(config, model.nets.proposer.apply, model.grid)
         self._measured = None  # the actual grid from rest, simulated on first use
         rest = jnp.asarray(self.simulator.start_state)
         self._start = env.relative_sensors(rest, rest)
@@ -33,10 +36,11 @@ class HexapodAffordances(types.Affordances):
             lambda p, s: dynamics.imagine_grid(model, p, s, config.horizon)[1][:, -1]
         )
 
-    @staticmethod
-    def _no_scene(scene) -> None:
+    def _no_scene(self, scene) -> None:
         if scene is not None:
-            raise ValueError(f"the hexapod has no scenes: scene must be None, got {scene!r}")
+            raise ValueError(
+                f"the {self.config.robot} has no scenes: scene must be None, got {scene!r}"
+            )
 
     def _actual(self) -> jax.Array:
         if self._measured is None:
