@@ -95,6 +95,16 @@ class Export:
 
 
 @dataclasses.dataclass(frozen=True)
+class Seeds:
+    """Summarise evaluated runs of one robot (seeds): each metric's median, min and max over the
+    runs, each goal met or not on the median and on every run; writes the summary as JSON."""
+
+    run_dirs: Annotated[tuple[pathlib.Path, ...], tyro.conf.Positional]
+    out: pathlib.Path | None = None
+    """The JSON file to write (e.g. results/NAME/seeds.json); none: print only."""
+
+
+@dataclasses.dataclass(frozen=True)
 class Ablate(Generic[ConfigT]):
     """Train ROBOT through learned, true (MJX) and hybrid dynamics, seeds x modes whole runs, and
     compare them on the true simulator (metrics.json, spread_vs_physics_steps.png). The robot's
@@ -155,8 +165,8 @@ class RL(Generic[ConfigT]):
     """Turn JAX's persistent compilation cache off."""
 
 
-COMMANDS = {"train": Train, "evaluate": Evaluate, "export": Export, "demo": Demo, "ablate": Ablate,
-            "rl": RL}  # fmt: skip
+COMMANDS = {"train": Train, "evaluate": Evaluate, "export": Export, "seeds": Seeds, "demo": Demo,
+            "ablate": Ablate, "rl": RL}  # fmt: skip
 # Config fields that are no flags of a robot command: fixed ones, and those its own flags set.
 HIDDEN = {
     "train": {"robot"},

@@ -8,6 +8,7 @@ last, atomically, with the checkpoint step it evaluated.
 import json
 import logging
 import pathlib
+import statistics
 import time
 
 from mjx_affordance import checkpoint, registry, rundir
@@ -68,6 +69,10 @@ def add_wall_clock(values: dict, history: list[dict], stages, eval_s: float, sim
     values["wall_clock_evaluate_compile_s"] = sum(sim.compile_seconds.values())
 
 
+def _meets(value: float, op: str, goal: float) -> bool:
+    return value >= goal if op == ">=" else value <= goal
+
+
 def report(values: dict, goals: dict) -> str:
     """The metrics as text: those with a goal first (value, goal, met or not), then the rest,
     numbers to 4 significant digits."""
@@ -77,9 +82,55 @@ def report(values: dict, goals: dict) -> str:
     for key, (op, goal) in goals.items():
         if key in values:
             value = values[key]
-            met = value >= goal if op == ">=" else value <= goal
+            met = _meets(value, op, goal)
             lines.append(f"  {key:<{width}}  {shown(value):>10}  goal {op} {goal:g}: "
                          f"{'met' if met else 'not met'}")  # fmt: skip
     lines.append("metrics:")
     lines += [f"  {k:<{width}}  {shown(values[k]):>10}" for k in sorted(values) if k not in goals]
+    return "\n".join(lines)
+
+
+def summarize_seeds(run_dirs: list[pathlib.Path]) -> dict:
+    """Several evaluated runs (seeds) of one robot side by side: every run's metrics (``seeds``,
+    by run name), and the ``median``, ``min``, ``max`` and ``spread`` (max - min) over the runs of
+    each number all of them have."""
+    seeds = {}
+    for run in map(pathlib.Path, run_dirs):
+        if not (run / METRICS_NAME).is_file():
+            raise ValueError(f"{run} has no {METRICS_NAME} (train it to the end or evaluate it)")
+        values = rundir.read_json(run / METRICS_NAME)
+        config = rundir.read_json(run / checkpoint.CONFIG_NAME)
+        seeds[run.name] = {"seed": config.get("seed"), "robot": config.get("robot"), **values}
+    robots = {v["robot"] for v in seeds.values()}
+    if len(robots) > 1:
+        raise ValueError(f"runs of several robots: {sorted(map(str, robots))}")
+    number = lambda v: isinstance(v, int | float) and not isinstance(v, bool)
+    keys = sorted(set.intersection(*(
+        {k for k, v in values.items() if number(v) and k != "seed"} for values in seeds.values()
+    ))) if seeds else []  # fmt: skip
+    summary = {"runs": len(seeds), "robot": robots.pop() if robots else None}
+    for name, of in {"median": statistics.median, "min": min, "max": max}.items():
+        summary[name] = {k: float(of(v[k] for v in seeds.values())) for k in keys}
+    summary["spread"] = {k: summary["max"][k] - summary["min"][k] for k in keys}
+    summary["seeds"] = seeds
+    return summary
+
+
+def seeds_report(summary: dict, goals: dict) -> str:
+    """:func:`summarize_seeds` as text: each goal's median [min, max] over the runs and whether
+    it is met on the median and on every run (a goal met by one run is not met), then the other
+    numbers' median [min, max]."""
+    runs_ = summary["seeds"].values()
+    shown = lambda k: (f"{summary['median'][k]:.4g} [{summary['min'][k]:.4g}, "
+                       f"{summary['max'][k]:.4g}]")  # fmt: skip
+    width = max(map(len, summary["median"]), default=0)
+    lines = [f"{summary['runs']} runs ({', '.join(summary['seeds'])}): median [min, max]"]
+    for key, (op, goal) in goals.items():
+        if key in summary["median"]:
+            count = sum(_meets(v[key], op, goal) for v in runs_)
+            median = ", the median meets it" if _meets(summary["median"][key], op, goal) else ""
+            verdict = ("met on the median and every run" if count == len(runs_) else
+                       f"not met ({count} of {len(runs_)} runs{median})")  # fmt: skip
+            lines.append(f"  {key:<{width}}  {shown(key):>28}  goal {op} {goal:g}: {verdict}")
+    lines += [f"  {k:<{width}}  {shown(k):>28}" for k in summary["median"] if k not in goals]
     return "\n".join(lines)
