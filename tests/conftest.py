@@ -31,11 +31,13 @@ def reacher_model():
 # Under pytest-xdist (`--dist loadgroup --no-loadscope-reorder`, pyproject): a test file's tests
 # stay on one worker, so that its module fixtures compile once, while each notebook is a unit of
 # its own. The long units go first, in this order (the rest follow in file order): the stages
-# compile the tiny presets' programs that the notebooks then load from the compilation cache.
+# compile the tiny presets' programs that the notebooks then load from the compilation cache, and
+# test_train_dynamics the true-mode programs of notebook 03's tiny setting (the same settings),
+# several units before the notebook starts.
 _FIRST = (
-    "robots/reacher/test_stages", "robots/hexapod/test_stages", "01_reacher", "02_hexapod",
-    "03_learned_vs_true", "robots/test_dynamics", "04_rl_on_affordances", "rl/test_rl",
-    "algorithm/test_train_dynamics", "test_sharding", "algorithm/test_reliability",
+    "robots/reacher/test_stages", "robots/hexapod/test_stages", "algorithm/test_train_dynamics",
+    "01_reacher", "02_hexapod", "robots/test_dynamics", "04_rl_on_affordances", "rl/test_rl",
+    "03_learned_vs_true", "test_sharding", "algorithm/test_reliability",
     "test_contract", "robots/ant/test_stages", "test_solver", "test_api",
     "05_explore_a_shipped_model", "robots/ant/test_env",
 )  # fmt: skip

@@ -13,6 +13,8 @@ import pytest
 from mjx_affordance import checkpoint, cli, registry
 from mjx_affordance.algorithm import runs
 
+# The reacher's are notebook 03's tiny setting: the notebook loads these programs from the
+# compilation cache (tests/conftest.py starts this file first).
 SETTINGS = {
     "reacher": dict(cycles=0, grid_side=3, proposer_batch=1, scene_pool=4, proposer_steps=2),
     "hexapod": dict(grid_side=2, proposer_steps=2, min_cycles=2, max_cycles=2),
