@@ -11,11 +11,11 @@ from typing import Literal
 
 from mjx_affordance import configs
 from mjx_affordance.robots.ant import constants as AC
-from mjx_affordance.robots.hexapod.config import HexapodConfig
+from mjx_affordance.robots.hexapod import config as hexapod_config
 
 
 @dataclasses.dataclass(frozen=True)
-class AntConfig(HexapodConfig):
+class AntConfig(hexapod_config.HexapodConfig):
     """Algorithm 1 on the Ant: the hexapod's closed-loop proposer over ``horizon`` time points,
     Gaussian recurrent predictor and walking controller (``HexapodConfig``'s fields).
 
@@ -37,6 +37,12 @@ class AntConfig(HexapodConfig):
     reference_playouts: int = 10_000
     hull_targets: int = 96
 
+    # The body's sizes (``HexapodConfig``'s; not fields): state_size is the length of
+    # ``env.sensors(data, sensor_velocity)``.
+    sensor_size = AC.SENSOR_SIZE
+    velocity_size = AC.VELOCITY_SIZE
+    action_size = AC.ACTION_SIZE  # the 24 torque-pattern coefficients
+
     def validate(self) -> "AntConfig":
         """Raises ValueError naming the first bad field (the hexapod's checks, and the Ant's)."""
         if self.grid_dims != 2:
@@ -52,11 +58,6 @@ class AntConfig(HexapodConfig):
         configs.at_least(self, "reference_playouts", 1)
         super().validate()
         return self
-
-    @property
-    def state_size(self) -> int:
-        """Numbers per state: the length of ``env.sensors(data, sensor_velocity)``."""
-        return AC.SENSOR_SIZE + (AC.VELOCITY_SIZE if self.sensor_velocity else 0)
 
 
 PRESETS = {
@@ -94,23 +95,9 @@ PRESETS = {
 
 PRESETS["tiny"] = dataclasses.replace(  # the tests' size; two cycles (the contract resumes one)
     PRESETS["quick"],
-    grid_side=3,
-    horizon=2,
-    playout_length=3,
-    random_playouts=40,
-    proposer_playouts_per_cycle=20,
-    collect_batch=20,
+    **hexapod_config.TINY_SIZES,
     min_cycles=2,
     max_cycles=2,
-    predictor_hidden=32,
-    proposer_hidden=16,
-    predictor_epochs_first=3,
-    predictor_epochs=2,
-    predictor_batch=10,
-    test_size=8,
-    proposer_steps=100,
-    walk_targets=2,
-    eval_omegas=8,
     hull_targets=4,
     reference_playouts=64,
 )

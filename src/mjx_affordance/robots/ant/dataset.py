@@ -1,8 +1,6 @@
 """The Ant's experience dataset: the hexapod's recorded playouts (start, actions, states) with
 the Ant's 24 actions."""
 
-import jax.numpy as jnp
-
 from mjx_affordance.robots.ant import constants as AC
 from mjx_affordance.robots.hexapod import dataset as hexapod_dataset
 
@@ -14,9 +12,4 @@ def empty_dataset(
     capacity: int, playout_length: int, state_size: int = AC.SENSOR_SIZE
 ) -> AntDataset:
     """An empty dataset for ``capacity`` playouts of ``playout_length`` time points."""
-    return AntDataset(
-        starts=jnp.zeros((capacity, state_size), jnp.float32),
-        actions=jnp.zeros((capacity, playout_length, AC.ACTION_SIZE), jnp.float32),
-        states=jnp.zeros((capacity, playout_length, state_size), jnp.float32),
-        size=jnp.zeros((), jnp.int32),
-    )
+    return hexapod_dataset.empty_dataset(capacity, playout_length, state_size, AC.ACTION_SIZE)

@@ -18,17 +18,15 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from brax.envs import base as brax_base
 from mujoco import mjx
 
 from mjx_affordance import physics
 from mjx_affordance.robots.ant import constants as C
 from mjx_affordance.robots.hexapod import env as hexapod_env
 
-# qpos layout of ant.xml: the free joint (torso xyz, quaternion w x y z), then the 8 hinges.
-_XYZ = slice(0, 3)
-_QUAT_XYZ = slice(4, 7)
-_JOINTS = slice(7, 7 + C.NUM_JOINTS)
+# qpos layout of ant.xml: the free joint (torso xyz, quaternion w x y z), then the 8 hinges (the
+# hexapod's layout: its sensors_from_qpos reads them, at these scales).
+_SCALES = (C.POSITION_SCALE, C.QUATERNION_SCALE, C.ANGLE_SCALE, C.VELOCITY_SCALE)
 
 # The networks' frame (xy relative to a start) is the hexapod's: the first two sensors are
 # POSITION_SCALE * xy in both robots.
@@ -60,11 +58,6 @@ def make_model() -> mjx.Model:
     return mjx.put_model(load_mj_model())
 
 
-def _check_action(action: jax.Array) -> None:
-    if action.shape != (C.ACTION_SIZE,):
-        raise ValueError(f"ant action must have shape ({C.ACTION_SIZE},), got {action.shape}")
-
-
 def settled_data(model: mjx.Model, n_steps: int = C.N_SETTLE_STEPS) -> mjx.Data:
     """The Ant at brax's start pose left to settle with zero torque for ``n_steps`` steps."""
     data = mjx.make_data(model)
@@ -94,7 +87,7 @@ def clock_torques(
     action: jax.Array, n_substeps: int = C.N_SUBSTEPS, dt: float = C.SIM_DT
 ) -> jax.Array:
     """Motor controls of one action [24] at each substep, [n_substeps, 8] (constants.py)."""
-    _check_action(action)
+    hexapod_env.check_action(action, C.ACTION_SIZE, "ant")
     cos, sin = (jnp.asarray(b, action.dtype) for b in clock_basis(n_substeps, dt))
     return torques_from_basis(action, cos, sin)
 
@@ -112,15 +105,9 @@ def sensors(data: mjx.Data, velocity: bool = False) -> jax.Array:
 
 
 def sensors_from_qpos(qpos: jax.Array, qvel: jax.Array | None = None) -> jax.Array:
-    """:func:`sensors` of one world's qpos [15] and, for the velocity sensors, qvel [14]."""
-    parts = [
-        C.POSITION_SCALE * qpos[_XYZ],
-        C.QUATERNION_SCALE * qpos[_QUAT_XYZ],
-        C.ANGLE_SCALE * qpos[_JOINTS],
-    ]
-    if qvel is not None:
-        parts.append(C.VELOCITY_SCALE * qvel[: C.VELOCITY_SIZE])
-    return jnp.concatenate(parts)
+    """:func:`sensors` of one world's qpos [15] and, for the velocity sensors, qvel [14]: the
+    hexapod's layout (a free joint, then the hinges) at the Ant's scales."""
+    return hexapod_env.sensors_from_qpos(qpos, qvel, scales=_SCALES, num_joints=C.NUM_JOINTS)
 
 
 def torso_xy(data: mjx.Data) -> jax.Array:
@@ -133,37 +120,13 @@ def displacement(data: mjx.Data, start_data: mjx.Data) -> jax.Array:
     return torso_xy(data) - torso_xy(start_data)
 
 
-class AntEnv(brax_base.Env):
-    """brax ``Env`` over the functions above: one step is one time point (one action [24]).
+class AntEnv(hexapod_env.HexapodEnv):
+    """brax ``Env`` over the functions above: the hexapod's (one step is one time point, one
+    action [24]; ``reset`` returns the settled Ant, ``step`` reports the torso's displacement
+    since the reset in ``info``, its free joint's xy as the hexapod's body's; reward 0)."""
 
-    ``reset`` returns the settled Ant (deterministic; ``rng`` is unused) with its sensors as
-    observation; ``step`` reports the torso's displacement since the reset in ``info``. Reward is
-    0: tasks define their own.
-    """
-
-    def __init__(self, model: mjx.Model | None = None, start_data: mjx.Data | None = None):
-        self.model = make_model() if model is None else model
-        self.start_data = start_data
-
-    def reset(self, rng: jax.Array) -> brax_base.State:
-        data = settled_data(self.model) if self.start_data is None else self.start_data
-        zero = jnp.zeros(())
-        info = {"start_xy": torso_xy(data), "displacement": jnp.zeros((2,), data.qpos.dtype)}
-        return brax_base.State(data, sensors(data), zero, zero, {}, info)
-
-    def step(self, state: brax_base.State, action: jax.Array) -> brax_base.State:
-        data, _ = simulate_action(self.model, state.pipeline_state, action)
-        info = {**state.info, "displacement": torso_xy(data) - state.info["start_xy"]}
-        return state.replace(pipeline_state=data, obs=sensors(data), info=info)
-
-    @property
-    def observation_size(self) -> int:
-        return C.SENSOR_SIZE
-
-    @property
-    def action_size(self) -> int:
-        return C.ACTION_SIZE
-
-    @property
-    def backend(self) -> str:
-        return "mjx"
+    make_model = staticmethod(make_model)
+    settled_data = staticmethod(settled_data)
+    simulate_action = staticmethod(simulate_action)
+    sensors = staticmethod(sensors)
+    sizes = (C.SENSOR_SIZE, C.ACTION_SIZE)  # observation_size, action_size

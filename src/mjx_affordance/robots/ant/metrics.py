@@ -108,15 +108,6 @@ def evaluate_ant(config: AntConfig, model, params: dict, simulator) -> tuple[dic
     return metrics, arrays
 
 
-def training_physics_steps(config: AntConfig, history: list[dict]) -> dict:
-    """{"physics_steps_collection", "physics_steps_check"}: the steps of every recorded playout's
-    time points and of every cycle's true grid check (a time point is ``N_SUBSTEPS`` steps)."""
-    time_point = AC.N_SUBSTEPS
-    playouts = history[-1]["dataset_size"] * config.playout_length * time_point
-    checks = len(history) * config.grid_side**2 * config.horizon * time_point
-    return {"physics_steps_collection": int(playouts), "physics_steps_check": int(checks)}
-
-
 def evaluate(out: pathlib.Path, config: AntConfig, stages, state: dict, history: list) -> dict:
     """The run's metrics (module docstring) and its figures in ``out`` (``types.Robot.evaluate``):
     ``outcome_grid.png``, ``coverage.png``, ``walks.png``, ``training_curves.png``."""
@@ -125,13 +116,8 @@ def evaluate(out: pathlib.Path, config: AntConfig, stages, state: dict, history:
     begin = time.perf_counter()
     values, arrays = evaluate_ant(config, model, state["params"], simulator)
     eval_s = time.perf_counter() - begin
-    last = history[-1]
-    for name in ("predictor_test_mse", "agreement", "regulariser_on"):
-        values[name] = last.get(name)
-    values["final_predicted_min_spacing"] = last["proposer_min_spacing"][-1]
-    values["cycles"] = len(history)
-    values["agreed"] = config.agreed(last)
-    values.update(training_physics_steps(config, history))
+    values.update(hexapod_metrics.training_values(config, history))
+    values.update(hexapod_metrics.training_physics_steps(config, history, AC.N_SUBSTEPS))
     values["physics_steps"] = sum(
         values[k] for k in ("physics_steps_collection", "physics_steps_check",
                             "physics_steps_evaluation")

@@ -4,11 +4,8 @@ docstring) on the Ant's physics layer (``worlds.Worlds``), actions [24], sensors
 ``config.sensor_velocity``) and 100 substeps a time point.
 """
 
-import jax
-
 from mjx_affordance.robots.ant import constants as C
 from mjx_affordance.robots.ant import worlds
-from mjx_affordance.robots.ant.config import AntConfig
 from mjx_affordance.robots.hexapod import sim as hexapod_sim
 
 ProposerApply = hexapod_sim.ProposerApply  # (params, state [14], omega [2]) -> action [24]
@@ -23,12 +20,7 @@ class Simulator(hexapod_sim.Simulator):
     n_substeps = C.N_SUBSTEPS
 
 
-def make_simulator(
-    config: AntConfig,
-    proposer_apply: ProposerApply,
-    grid: jax.Array,
-    batch: int | None = None,
-    mesh: jax.sharding.Mesh | None = None,
-) -> Simulator:
-    """The simulator of ``config.sim_backend`` ("auto": C MuJoCo on a CPU, else MJX)."""
-    return Simulator(config, proposer_apply, grid, batch=batch, mesh=mesh)
+# The simulator of ``config.sim_backend`` ("auto": C MuJoCo on a CPU, else MJX): the class
+# itself, whose arguments are the hexapod's ``make_simulator``'s (config, proposer_apply, grid,
+# batch=None, mesh=None).
+make_simulator = Simulator

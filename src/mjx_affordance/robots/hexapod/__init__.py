@@ -4,7 +4,9 @@ Target space: the in-plane displacement of the body after ``horizon`` time point
 proposer acts closed loop, reading the (predicted or true) state at every time point.
 """
 
+import importlib
 import pathlib
+from types import ModuleType
 
 import jax
 
@@ -16,6 +18,9 @@ class Hexapod(types.Robot):
     dynamics, stages, control, walk, metrics, figures, rl_env)."""
 
     name = "hexapod"
+    # The package of the robot's modules, imported on first use: a robot on the same machinery
+    # (the Ant) subclasses with its own package, whose modules have the hexapod's names.
+    package = __name__
     summary_keys = (
         "min_spacing", "max_displacement", "nn_spacing", "fold_fraction", "coverage_cells",
         "walk_error_median", "pred_error_median",
@@ -32,6 +37,10 @@ class Hexapod(types.Robot):
         "pred_final_error_median": ("<=", 0.75),
     }
 
+    def _module(self, name: str) -> ModuleType:
+        """The robot's module ``name`` (``config``, ``stages``, ...), imported on first use."""
+        return importlib.import_module(f"{self.package}.{name}")
+
     @property
     def config_class(self) -> type:
         from mjx_affordance.robots.hexapod import config
@@ -40,24 +49,17 @@ class Hexapod(types.Robot):
 
     @property
     def presets(self) -> dict:
-        from mjx_affordance.robots.hexapod import config
-
-        return config.PRESETS
+        return self._module("config").PRESETS
 
     def make_stages(self, config, mesh=None) -> types.Stages:
-        from mjx_affordance.robots.hexapod import stages
-
-        return stages.HexapodStages(config, mesh)
+        return self._module("stages").make_stages(config, mesh)
 
     def evaluate(self, out: pathlib.Path, config, stages, state: dict, history: list) -> dict:
-        from mjx_affordance.robots.hexapod import metrics
-
-        return metrics.evaluate(out, config, stages, state, history)
+        return self._module("metrics").evaluate(out, config, stages, state, history)
 
     def grid_rollout(self, config) -> tuple[types.Rollout, object]:
         """The rollout of ``config.dynamics`` and ONE context: the rest state (xy = 0)."""
-        from mjx_affordance.robots.hexapod import env, learner, sim, stages
-
+        env, learner, sim, stages = map(self._module, ("env", "learner", "sim", "stages"))
         model = learner.make_model(config)
         simulator = sim.make_simulator(config, model.nets.proposer.apply, model.grid)
         rollout, _ = stages.make_rollout(config, simulator)
@@ -70,11 +72,7 @@ class Hexapod(types.Robot):
         return affordances.HexapodAffordances(config, stages.model, params)
 
     def rl(self):
-        from mjx_affordance.robots.hexapod import rl_env
-
-        return rl_env
+        return self._module("rl_env")
 
     def demo(self, key: jax.Array, out: pathlib.Path, samples: int | None = None) -> dict:
-        from mjx_affordance.robots.hexapod import figures
-
-        return figures.demo(key, out, samples)
+        return self._module("figures").demo(key, out, samples)

@@ -5,7 +5,7 @@ minutes on a 2-core CPU) and ``paper`` (the paper's data sizes, for one GPU).
 """
 
 import dataclasses
-from typing import Literal
+from typing import ClassVar, Literal
 
 from mjx_affordance import configs, gradients
 from mjx_affordance.configs import SpreadObjective
@@ -136,6 +136,12 @@ class HexapodConfig:
     sensitivity_step: float = 0.01
     checkpoint_keep: int = 2  # the latest checkpoints kept in the run directory
 
+    # The body's sizes, not fields (a robot on the same machinery, the Ant, subclasses with its
+    # own): sensors without and with the velocities (state_size), numbers per action.
+    sensor_size: ClassVar[int] = HC.SENSOR_SIZE
+    velocity_size: ClassVar[int] = HC.VELOCITY_SIZE
+    action_size: ClassVar[int] = HC.ACTION_SIZE  # the 36 clock coefficients
+
     def validate(self) -> "HexapodConfig":
         """Raises ValueError naming the first bad field and its allowed range."""
         configs.at_least(self, "grid_side", 2)
@@ -212,7 +218,7 @@ class HexapodConfig:
     @property
     def state_size(self) -> int:
         """Numbers per state: the length of ``hexapod.sensors(data, sensor_velocity)``."""
-        return HC.SENSOR_SIZE + (HC.VELOCITY_SIZE if self.sensor_velocity else 0)
+        return self.sensor_size + (self.velocity_size if self.sensor_velocity else 0)
 
     def to_json(self) -> str:
         return configs.to_json(self)
@@ -255,17 +261,15 @@ PRESETS = {
 }
 
 
-PRESETS["tiny"] = dataclasses.replace(  # the tests' size; the original's 24 sensors
-    PRESETS["quick"],
-    sensor_velocity=False,
+# The tiny presets' sizes (the tests'; a robot on the same machinery, the Ant, shares them): a
+# 3 x 3 grid, policies of 2 time points in playouts of 3, small networks, data and evaluation.
+TINY_SIZES = dict(
     grid_side=3,
     horizon=2,
     playout_length=3,
     random_playouts=40,
     proposer_playouts_per_cycle=20,
     collect_batch=20,
-    min_cycles=1,
-    max_cycles=1,
     predictor_hidden=32,
     proposer_hidden=16,
     predictor_epochs_first=3,
@@ -275,5 +279,14 @@ PRESETS["tiny"] = dataclasses.replace(  # the tests' size; the original's 24 sen
     proposer_steps=100,
     walk_targets=2,
     eval_omegas=8,
+)
+
+
+PRESETS["tiny"] = dataclasses.replace(  # the tests' size; the original's 24 sensors
+    PRESETS["quick"],
+    **TINY_SIZES,
+    sensor_velocity=False,
+    min_cycles=1,
+    max_cycles=1,
     hull_targets=2,
 )

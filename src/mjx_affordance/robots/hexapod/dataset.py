@@ -34,13 +34,16 @@ class HexapodDataset:
 
 
 def empty_dataset(
-    capacity: int, playout_length: int, state_size: int = HC.SENSOR_SIZE
+    capacity: int,
+    playout_length: int,
+    state_size: int = HC.SENSOR_SIZE,
+    action_size: int = HC.ACTION_SIZE,
 ) -> HexapodDataset:
     """An empty dataset with room for ``capacity`` playouts of ``playout_length`` time points of
-    ``state_size`` numbers (HexapodConfig.state_size)."""
+    ``state_size`` numbers and ``action_size`` (HexapodConfig.state_size, action_size)."""
     return HexapodDataset(
         starts=jnp.zeros((capacity, state_size), jnp.float32),
-        actions=jnp.zeros((capacity, playout_length, HC.ACTION_SIZE), jnp.float32),
+        actions=jnp.zeros((capacity, playout_length, action_size), jnp.float32),
         states=jnp.zeros((capacity, playout_length, state_size), jnp.float32),
         size=jnp.zeros((), jnp.int32),
     )

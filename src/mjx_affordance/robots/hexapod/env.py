@@ -26,7 +26,8 @@ from mjx_affordance.robots.hexapod import constants as C
 # qpos layout of hexapod.xml: the free joint (body xyz, quaternion w x y z), then the 18 hinges.
 _XYZ = slice(0, 3)
 _QUAT_XYZ = slice(4, 7)
-_JOINTS = slice(7, 7 + C.NUM_JOINTS)
+_JOINTS_START = 7
+_SCALES = (C.POSITION_SCALE, C.QUATERNION_SCALE, C.ANGLE_SCALE, C.VELOCITY_SCALE)
 
 
 def load_mj_model() -> mujoco.MjModel:
@@ -40,9 +41,11 @@ def make_model() -> mjx.Model:
     return mjx.put_model(load_mj_model())
 
 
-def _check_action(action: jax.Array) -> None:
-    if action.shape != (C.ACTION_SIZE,):
-        raise ValueError(f"hexapod action must have shape ({C.ACTION_SIZE},), got {action.shape}")
+def check_action(action: jax.Array, size: int = C.ACTION_SIZE, robot: str = "hexapod") -> None:
+    """Raises ValueError unless ``action`` is ONE action, [size] (the robot's name in the
+    message)."""
+    if action.shape != (size,):
+        raise ValueError(f"{robot} action must have shape ({size},), got {action.shape}")
 
 
 def _check_timestep(model: mjx.Model, n_substeps: int) -> None:
@@ -96,7 +99,7 @@ def clock_targets(
       n_substeps: steps per action (static).
       dt: the timestep (static), s.
     """
-    _check_action(action)
+    check_action(action)
     cos, sin = (jnp.asarray(b, action.dtype) for b in clock_basis(n_substeps, dt))
     return cos * action[: C.NUM_JOINTS] + sin * action[C.NUM_JOINTS :]
 
@@ -122,7 +125,7 @@ def simulate_action(
     Raises:
       ValueError: the action is not [36], or n_substeps steps do not span one action.
     """
-    _check_action(action)
+    check_action(action)
     _check_timestep(model, n_substeps)
     targets = clock_targets(action, n_substeps, C.ACTION_DURATION / n_substeps)
     return physics.run_ctrl(
@@ -139,16 +142,29 @@ def sensors(data: mjx.Data, velocity: bool = False) -> jax.Array:
     return sensors_from_qpos(data.qpos, data.qvel if velocity else None)
 
 
-def sensors_from_qpos(qpos: jax.Array, qvel: jax.Array | None = None) -> jax.Array:
+def sensors_from_qpos(
+    qpos: jax.Array,
+    qvel: jax.Array | None = None,
+    *,
+    scales: tuple[float, float, float, float] = _SCALES,
+    num_joints: int = C.NUM_JOINTS,
+) -> jax.Array:
     """:func:`sensors` of one world's qpos [nq] and, for the velocity sensors, qvel [nv] (any
-    backend's)."""
+    backend's).
+
+    Args:
+      scales: the (position, quaternion, joint angle, velocity) scales; default the hexapod's (a
+        free-joint robot of another body, the Ant, passes its own).
+      num_joints: the hinges after the free joint.
+    """
+    position, quaternion, angle, velocity = scales
     parts = [
-        C.POSITION_SCALE * qpos[_XYZ],
-        C.QUATERNION_SCALE * qpos[_QUAT_XYZ],
-        C.ANGLE_SCALE * qpos[_JOINTS],
+        position * qpos[_XYZ],
+        quaternion * qpos[_QUAT_XYZ],
+        angle * qpos[_JOINTS_START : _JOINTS_START + num_joints],
     ]
     if qvel is not None:
-        parts.append(C.VELOCITY_SCALE * qvel[: C.VELOCITY_SIZE])
+        parts.append(velocity * qvel[: C.VELOCITY_SIZE])
     return jnp.concatenate(parts)
 
 
@@ -207,6 +223,14 @@ class HexapodEnv(brax_base.Env):
     displacement since the reset ([2]) in ``info``. Reward is 0: tasks define their own.
     """
 
+    # The body: the pure functions above and its sizes (a robot on the same machinery, the Ant,
+    # subclasses with its own).
+    make_model = staticmethod(make_model)
+    settled_data = staticmethod(settled_data)
+    simulate_action = staticmethod(simulate_action)
+    sensors = staticmethod(sensors)
+    sizes = (C.SENSOR_SIZE, C.ACTION_SIZE)  # observation_size, action_size
+
     def __init__(self, model: mjx.Model | None = None, start_data: mjx.Data | None = None):
         """
         Args:
@@ -214,27 +238,27 @@ class HexapodEnv(brax_base.Env):
           start_data: the state ``reset`` returns, e.g. ``jax.jit(settled_data)(model)`` computed
             once; None settles the robot inside every ``reset`` (400 extra steps).
         """
-        self.model = make_model() if model is None else model
+        self.model = self.make_model() if model is None else model
         self.start_data = start_data
 
     def reset(self, rng: jax.Array) -> brax_base.State:
-        data = settled_data(self.model) if self.start_data is None else self.start_data
+        data = self.settled_data(self.model) if self.start_data is None else self.start_data
         zero = jnp.zeros(())
         info = {"start_xy": body_xy(data), "displacement": jnp.zeros_like(body_xy(data))}
-        return brax_base.State(data, sensors(data), zero, zero, {}, info)
+        return brax_base.State(data, self.sensors(data), zero, zero, {}, info)
 
     def step(self, state: brax_base.State, action: jax.Array) -> brax_base.State:
-        data, _ = simulate_action(self.model, state.pipeline_state, action)
+        data, _ = self.simulate_action(self.model, state.pipeline_state, action)
         info = {**state.info, "displacement": body_xy(data) - state.info["start_xy"]}
-        return state.replace(pipeline_state=data, obs=sensors(data), info=info)
+        return state.replace(pipeline_state=data, obs=self.sensors(data), info=info)
 
     @property
     def observation_size(self) -> int:
-        return C.SENSOR_SIZE
+        return self.sizes[0]
 
     @property
     def action_size(self) -> int:
-        return C.ACTION_SIZE
+        return self.sizes[1]
 
     @property
     def backend(self) -> str:

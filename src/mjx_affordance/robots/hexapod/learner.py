@@ -44,7 +44,7 @@ class HexapodModel(NamedTuple):
 
 
 def make_model(config: HexapodConfig) -> HexapodModel:
-    """The networks and control grid of a config."""
+    """The networks (at the config's state and action sizes) and control grid of a config."""
     nets = networks.make_networks(
         predictor_hidden=config.predictor_hidden,
         proposer_hidden=config.proposer_hidden,
@@ -52,6 +52,7 @@ def make_model(config: HexapodConfig) -> HexapodModel:
         input_noise_std=config.input_noise_std,
         action_scale=config.action_scale,
         state_size=config.state_size,
+        action_size=config.action_size,
     )
     control = grid.make_control_grid(
         config.grid_side, config.grid_dims, symmetric=config.symmetric_grid

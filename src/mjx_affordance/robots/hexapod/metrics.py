@@ -188,12 +188,7 @@ def evaluate(out: pathlib.Path, config: HexapodConfig, stages, state: dict, hist
     values, arrays = evaluate_hexapod(config, model, state["params"], simulator)
     values.update(heldout_metrics(config, model, state["params"], simulator, arrays["actual"]))
     eval_s = time.perf_counter() - start
-    last = history[-1]
-    for name in ("predictor_test_mse", "agreement", "regulariser_on"):
-        values[name] = last.get(name)
-    values["final_predicted_min_spacing"] = last["proposer_min_spacing"][-1]
-    values["cycles"] = len(history)
-    values["agreed"] = config.agreed(last)
+    values.update(training_values(config, history))
     values["physics_steps"] = physics_steps(config, history)
     timings = ("collect_s", "predictor_s", "proposer_s", "agreement_s")
     evaluation.add_wall_clock(values, history, timings, eval_s, simulator)
@@ -210,12 +205,31 @@ def evaluate(out: pathlib.Path, config: HexapodConfig, stages, state: dict, hist
     return values
 
 
+def training_values(config: HexapodConfig, history: list[dict]) -> dict:
+    """The run's keys from its training log: the last cycle's test MSE, agreement and
+    regulariser switch, the proposer's final predicted min spacing, the cycles and the stop."""
+    last = history[-1]
+    values = {name: last.get(name) for name in ("predictor_test_mse", "agreement",
+                                                "regulariser_on")}  # fmt: skip
+    values["final_predicted_min_spacing"] = last["proposer_min_spacing"][-1]
+    values["cycles"] = len(history)
+    values["agreed"] = config.agreed(last)
+    return values
+
+
+def training_physics_steps(
+    config: HexapodConfig, history: list[dict], n_substeps: int = C.N_SUBSTEPS
+) -> dict:
+    """{"physics_steps_collection", "physics_steps_check"}: the steps of every recorded
+    playout's time points (random, proposer and walk playouts) and of every cycle's true grid
+    check (a time point is ``n_substeps`` steps: the robot's ``N_SUBSTEPS``)."""
+    playouts = history[-1]["dataset_size"] * config.playout_length * n_substeps
+    checks = len(history) * config.grid_side**2 * config.horizon * n_substeps
+    return {"physics_steps_collection": int(playouts), "physics_steps_check": int(checks)}
+
+
 def physics_steps(config: HexapodConfig, history: list[dict]) -> int:
-    """The physics steps the run's training used: every recorded playout's time points (random,
-    proposer and walk playouts), every cycle's true grid check, and the MJX dynamics'
-    differentiable rollouts (a time point is ``N_SUBSTEPS`` steps)."""
-    time_point = C.N_SUBSTEPS
-    playouts = history[-1]["dataset_size"] * config.playout_length * time_point
-    checks = len(history) * config.grid_side**2 * config.horizon * time_point
+    """The physics steps the run's training used: :func:`training_physics_steps` and the MJX
+    dynamics' differentiable rollouts."""
     proposer = sum(h.get("proposer_physics_steps", 0) for h in history)
-    return int(playouts + checks + proposer)
+    return int(sum(training_physics_steps(config, history).values()) + proposer)

@@ -27,18 +27,26 @@ from mjx_affordance.robots.hexapod import control, dynamics, env, networks, worl
 
 GOALS = ("disc", "grid")
 PHYSICS_STEPS_PER_ENV_STEP = HC.N_SUBSTEPS  # a time point
-# RLConfig overrides of the presets: 10 epochs x 4 training steps x 10 240 env steps = 409 600
-# env steps (82 M physics steps) in the paper preset; quick: a few minutes on a 2-core CPU.
-_PAPER = dict(
-    episode_length=HC.NUM_TIME_POINTS, success_radius=1.0, goal_source="disc",
-    observe_image=False, unroll_length=HC.NUM_TIME_POINTS, num_timesteps=409_600,
-    num_envs=2048, batch_size=512, num_minibatches=4, num_eval_envs=512,
-)  # fmt: skip
-PRESETS = {
-    "paper": _PAPER,
-    "quick": {**_PAPER, **rl_config.QUICK, "num_timesteps": 12_000},
-    "tiny": {**_PAPER, **rl_config.TINY, "num_timesteps": 40},
-}
+
+
+def make_presets(success_radius: float, time_points: int = HC.NUM_TIME_POINTS) -> dict:
+    """RLConfig overrides of the presets, episodes of ``time_points`` (a robot on the same
+    machinery, the Ant, makes its own): 10 epochs x 4 training steps x 10 240 env steps =
+    409 600 env steps (82 M physics steps for the hexapod) in the paper preset; quick: a few
+    minutes on a 2-core CPU."""
+    paper = dict(
+        episode_length=time_points, success_radius=success_radius, goal_source="disc",
+        observe_image=False, unroll_length=time_points, num_timesteps=409_600,
+        num_envs=2048, batch_size=512, num_minibatches=4, num_eval_envs=512,
+    )  # fmt: skip
+    return {
+        "paper": paper,
+        "quick": {**paper, **rl_config.QUICK, "num_timesteps": 12_000},
+        "tiny": {**paper, **rl_config.TINY, "num_timesteps": 40},
+    }
+
+
+PRESETS = make_presets(success_radius=1.0)
 
 
 @struct.dataclass
@@ -231,13 +239,13 @@ def grid_outcomes(physics: worlds.Worlds, proposer: envs.Proposer, time_points: 
 
 
 def validate(config) -> None:
-    """The hexapod's checks of an ``RLConfig`` (ValueError naming the field)."""
+    """The hexapod's (and the Ant's) checks of an ``RLConfig`` (ValueError naming the field)."""
     if config.goal_source not in GOALS:
         raise ValueError(
             f"goal_source must be one of {', '.join(GOALS)}; got {config.goal_source!r}"
         )
     if config.observe_image:
-        raise ValueError("observe_image is for the reacher (the hexapod has no camera)")
+        raise ValueError(f"observe_image is for the reacher (the {config.robot} has no camera)")
 
 
 def check_devices(config) -> None:

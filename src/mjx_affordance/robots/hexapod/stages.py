@@ -104,6 +104,10 @@ class HexapodStages(types.Stages):
     """The hexapod's Algorithm 1 (module docstring)."""
 
     check_timing = "agreement_s"
+    # The body's simulator and the proposer's rollout (a robot on the same machinery, the Ant,
+    # subclasses with its own).
+    make_simulator = staticmethod(sim.make_simulator)
+    make_rollout = staticmethod(make_rollout)
 
     def __init__(self, config: HexapodConfig, mesh: jax.sharding.Mesh | None = None):
         """``mesh``: the devices to split batches over; default all local devices."""
@@ -128,7 +132,7 @@ class HexapodStages(types.Stages):
             "predictor_opt": predictor_opt.init(params["predictor"]),
             "proposer_opt": proposer_opt.init(params["proposer"]),
             "dataset": robot_dataset.empty_dataset(
-                config.capacity, config.playout_length, config.state_size
+                config.capacity, config.playout_length, config.state_size, config.action_size
             ),
             "regulariser_on": jnp.zeros((), bool),
         }
@@ -137,8 +141,10 @@ class HexapodStages(types.Stages):
     def compile(self, state: dict) -> dict:
         config, model = self.config, self.model
         predictor_opt, proposer_opt = self.opt
-        self.sim = sim.make_simulator(config, model.nets.proposer.apply, model.grid, mesh=self.mesh)
-        rollout, self.physics = make_rollout(config, self.sim)
+        self.sim = self.make_simulator(
+            config, model.nets.proposer.apply, model.grid, mesh=self.mesh
+        )
+        rollout, self.physics = self.make_rollout(config, self.sim)
         if config.walk_playouts_per_cycle:  # jitted once, compiled on its first collection
             self.walk_planner = control.batched_planner(
                 config, model, config.walk_replan, config.walk_sigma

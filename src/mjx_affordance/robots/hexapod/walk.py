@@ -12,7 +12,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjx_affordance import grid
-from mjx_affordance.robots.hexapod import constants as HC
 from mjx_affordance.robots.hexapod import control, learner, networks, sim
 from mjx_affordance.robots.hexapod.config import HexapodConfig
 
@@ -155,10 +154,11 @@ def walk_playouts(
       noise: n; default ``config.proposer_noise``.
 
     Returns:
-      {"starts": [B, S] (xy = 0), "actions": [B, L, 36] executed (noise included), "states":
-       [B, L, S] after each time point, relative to the start (the layout of
-       ``sim.proposer_playouts``), "targets": [B, legs, 2] each leg's target (a displacement from
-       the leg's start), "error": [B, legs] the leg's distance from it}.
+      {"starts": [B, S] (xy = 0), "actions": [B, L, A] executed (noise included; A =
+       ``config.action_size``, 36 for the hexapod), "states": [B, L, S] after each time point,
+       relative to the start (the layout of ``sim.proposer_playouts``), "targets": [B, legs, 2]
+       each leg's target (a displacement from the leg's start), "error": [B, legs] the leg's
+       distance from it}.
     """
     n = sim.batch
     length, horizon = config.playout_length, config.horizon
@@ -167,7 +167,7 @@ def walk_playouts(
         config, model, config.walk_replan, config.walk_sigma
     )
     _, omega_key, noise_key = jax.random.split(key, 3)  # the recorded runs' three-way split
-    shape = (n, length, HC.ACTION_SIZE)
+    shape = (n, length, config.action_size)
     noises = noise * jax.random.uniform(noise_key, shape, minval=-1.0, maxval=1.0)
     data = sim.start_batch(n)
     state = sim.sensors(data)

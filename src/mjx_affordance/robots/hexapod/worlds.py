@@ -42,10 +42,11 @@ _MAX_ROLLOUT_WORLDS = 1024
 _STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS  # time, qpos, qvel (the hexapod has no act)
 
 
-def _time_point(model: mjx.Model, data: mjx.Data, action: jax.Array, velocity: bool):
-    """ONE MJX world, one time point: the new data, its absolute sensors [S] and qpos [200, nq]."""
-    data, qpos = env.simulate_action(model, data, action, record=lambda d: d.qpos)
-    return data, env.sensors(data, velocity), qpos
+def _time_point(body, model: mjx.Model, data: mjx.Data, action: jax.Array, velocity: bool):
+    """ONE MJX world, one time point of the robot's env module ``body``: the new data, its
+    absolute sensors [S] and qpos [200, nq]."""
+    data, qpos = body.simulate_action(model, data, action, record=lambda d: d.qpos)
+    return data, body.sensors(data, velocity), qpos
 
 
 class Worlds:
@@ -61,6 +62,15 @@ class Worlds:
         ``physics_W{W}`` the MJX time-point program of W worlds.
     """
 
+    # The body: its env module (``make_model``, ``settled_data``, ``simulate_action``,
+    # ``sensors``, ``sensors_from_qpos``, ``load_mj_model``, ``clock_basis``), substeps a time
+    # point, settling steps and action size (a robot on the same machinery, the Ant, subclasses
+    # with its own, and its own :meth:`_host_pose` and :meth:`_host_controls`).
+    env = env
+    n_substeps = C.N_SUBSTEPS
+    n_settle_steps = C.N_SETTLE_STEPS
+    action_size = C.ACTION_SIZE
+
     def __init__(self, backend: str = "auto", velocity: bool = False, nthread: int | None = None):
         self.backend = physics.resolve_backend(backend)
         self.velocity = velocity
@@ -70,17 +80,17 @@ class Worlds:
         self.step = jax.jit(self.step)
         start = time.perf_counter()
         if self.backend == "mjx":
-            self.model = env.make_model()
+            self.model = self.env.make_model()
             self.world_group = physics.cpu_world_group(self.model.nv)
             # The same program as the tests': one persistent-cache entry for both.
-            self.start_data = jax.block_until_ready(jax.jit(env.settled_data)(self.model))
+            self.start_data = jax.block_until_ready(jax.jit(self.env.settled_data)(self.model))
             self.start = self.start_data
         else:
             self._init_host(nthread)
         self.compile_seconds["settle"] = time.perf_counter() - start
 
     def _init_host(self, nthread: int | None) -> None:
-        self.mj_model = env.load_mj_model()
+        self.mj_model = self.env.load_mj_model()
         self.model, self.world_group = None, None
         self._pool = physics.RolloutPool(self.mj_model, nthread)
         self.nthread = self._pool.nthread
@@ -88,14 +98,26 @@ class Worlds:
         nq = self.mj_model.nq
         self._qpos = slice(1, 1 + nq)
         self._qvel = slice(1 + nq, 1 + nq + self.mj_model.nv)
-        self._cos, self._sin = env.clock_basis(C.N_SUBSTEPS, self._dt)
-        data = mujoco.MjData(self.mj_model)  # qpos0: body at SPAWN_HEIGHT, upright, joints at 0
+        self._cos, self._sin = self.env.clock_basis(self.n_substeps, self._dt)
+        data = mujoco.MjData(self.mj_model)
+        self._host_pose(data)
         data.ctrl[:] = 0.0
-        for _ in range(C.N_SETTLE_STEPS):
+        for _ in range(self.n_settle_steps):
             mujoco.mj_step(self.mj_model, data)
         self.start_data = np.empty(mujoco.mj_stateSize(self.mj_model, _STATE_SPEC))
         mujoco.mj_getState(self.mj_model, data, self.start_data, _STATE_SPEC)
         self.start = jnp.asarray(self.start_data, jnp.float32)
+
+    def _host_pose(self, data: mujoco.MjData) -> None:
+        """The pose C MuJoCo settles from: qpos0 (body at SPAWN_HEIGHT, upright, joints at 0)."""
+
+    def _host_controls(self, actions: np.ndarray) -> np.ndarray:
+        """C MuJoCo's controls [w, 200, 18] of actions [w, 36] (float64): env.clock_targets per
+        world."""
+        return (
+            self._cos[None] * actions[:, None, : C.NUM_JOINTS]
+            + self._sin[None] * actions[:, None, C.NUM_JOINTS :]
+        )
 
     # ---- batches of W worlds (the simulator's playouts, the controllers) ------------------------
 
@@ -114,11 +136,11 @@ class Worlds:
     def sensors(self, data_batch) -> jax.Array:
         """Absolute sensors [W, S] of W worlds."""
         if self.backend == "mjx":
-            return jax.vmap(lambda d: env.sensors(d, self.velocity))(data_batch)
+            return jax.vmap(lambda d: self.env.sensors(d, self.velocity))(data_batch)
         rows = np.asarray(data_batch)
         qpos = jnp.asarray(rows[:, self._qpos], jnp.float32)
         qvel = jnp.asarray(rows[:, self._qvel], jnp.float32) if self.velocity else None
-        return jax.vmap(env.sensors_from_qpos)(qpos, qvel)
+        return jax.vmap(self.env.sensors_from_qpos)(qpos, qvel)
 
     def body_xy(self, data_batch) -> jax.Array:
         """The bodies' in-plane positions [W, 2] (physical units)."""
@@ -134,15 +156,15 @@ class Worlds:
         if self.backend == "mujoco":
             end, qpos = self._host_time_point(np.asarray(data_batch, np.float64), actions)
             sensors = np.array(self.sensors(end))
-            reset = physics.was_reset(end[:, 0], np.asarray(data_batch)[:, 0], C.N_SUBSTEPS,
+            reset = physics.was_reset(end[:, 0], np.asarray(data_batch)[:, 0], self.n_substeps,
                                       self._dt)  # fmt: skip
             sensors[reset] = np.nan
             return end, jnp.asarray(sensors), jnp.asarray(qpos)
         data_batch, actions = place((data_batch, actions))
         name = f"physics_W{actions.shape[0]}"
         if name not in self._compiled:
-            velocity, model = self.velocity, self.model
-            run = physics.grouped_vmap(lambda d, a: _time_point(model, d, a, velocity),
+            body, velocity, model = self.env, self.velocity, self.model
+            run = physics.grouped_vmap(lambda d, a: _time_point(body, model, d, a, velocity),
                                        self.world_group)  # fmt: skip
             start = time.perf_counter()
             self._compiled[name] = jax.jit(run).lower(data_batch, actions).compile()
@@ -154,15 +176,11 @@ class Worlds:
         actions = np.asarray(actions, np.float64)
         n, nq = states.shape[0], self.mj_model.nq
         end = np.empty_like(states)
-        qpos = np.empty((n, C.N_SUBSTEPS, nq), np.float32)
+        qpos = np.empty((n, self.n_substeps, nq), np.float32)
         for first in range(0, n, _MAX_ROLLOUT_WORLDS):
             rows = slice(first, min(n, first + _MAX_ROLLOUT_WORLDS))
-            a = actions[rows]
-            control = (
-                self._cos[None] * a[:, None, : C.NUM_JOINTS]
-                + self._sin[None] * a[:, None, C.NUM_JOINTS :]
-            )  # [w, 200, 18]: env.clock_targets per world
-            out, _ = self._pool.rollout(states[rows], control, C.N_SUBSTEPS)
+            control = self._host_controls(actions[rows])
+            out, _ = self._pool.rollout(states[rows], control, self.n_substeps)
             end[rows] = out[:, -1]
             qpos[rows] = out[:, :, self._qpos]
         return end, qpos
@@ -180,7 +198,7 @@ class Worlds:
     def step(self, state, action: jax.Array):
         """ONE world's state after one time point of the clock coefficients ``action`` [36]."""
         if self.backend == "mjx":
-            data, _ = env.simulate_action(self.model, state, action)
+            data, _ = self.env.simulate_action(self.model, state, action)
             return data
         out = jax.ShapeDtypeStruct(state.shape, jnp.float32)
         return jax.pure_callback(self._host_step, out, state, action, vmap_method="broadcast_all")
@@ -189,8 +207,8 @@ class Worlds:
         """C MuJoCo time points of any batch: float32 states [..., nstate], actions [..., 36]."""
         lead = np.shape(actions)[:-1]
         states = np.asarray(states, np.float64).reshape(-1, np.shape(states)[-1])
-        end, _ = self._host_time_point(states, np.reshape(actions, (-1, C.ACTION_SIZE)))
-        reset = physics.was_reset(end[:, 0], states[:, 0], C.N_SUBSTEPS, self._dt)
+        end, _ = self._host_time_point(states, np.reshape(actions, (-1, self.action_size)))
+        reset = physics.was_reset(end[:, 0], states[:, 0], self.n_substeps, self._dt)
         end = end.astype(np.float32)
         end[reset] = np.nan
         return end.reshape(lead + (end.shape[-1],))
