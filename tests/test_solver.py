@@ -1,19 +1,25 @@
 """solver.py: the differentiable constraint solver against mjx.step, and the true mode's physics
-gradient against central finite differences, on the arm pressing into an obstacle.
+gradient against central finite differences through contacts, on both robots.
 
-The configuration is the one the reacher's true mode trains through (arm.xml, its solver
-settings, ``sim.differentiable`` with the default GradientOptions, ``sim.reach_outcome``), in
-float64 and for 20 of a reach's 100 substeps: a sphere placed against the upright arm keeps
-contacts active from the first step, and the servos push segment 2 into it.
+The reacher's is the configuration its true mode trains through (arm.xml, its solver settings,
+``sim.differentiable`` with the default GradientOptions, ``sim.reach_outcome``), in float64 and
+for 20 of a reach's 100 substeps: a sphere placed against the upright arm keeps contacts active
+from the first step, and the servos push segment 2 into it. The hexapod's is its true mode's
+time point (``dynamics.differentiable``: the force-limited step with the differentiable solver)
+from the settled pose, feet on the floor, for 20 of a time point's 200 substeps.
 """
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 import pytest
 from mujoco import mjx
 
 from mjx_affordance import gradients, platform, solver
+from mjx_affordance.robots.hexapod import constants as HC
+from mjx_affordance.robots.hexapod import dynamics as hexapod_dynamics
+from mjx_affordance.robots.hexapod import env as hexapod
 from mjx_affordance.robots.reacher import env as reacher
 from mjx_affordance.robots.reacher import sim as reacher_sim
 
@@ -76,3 +82,39 @@ def test_reach_gradient_matches_finite_differences_through_contacts():
     at = lambda e: float(value_and_grad(jnp.asarray(ACTION + e))[0])
     numeric = [(at(eps * e) - at(-eps * e)) / (2 * eps) for e in np.eye(8)]
     np.testing.assert_allclose(grad, numeric, rtol=1e-4, atol=1e-6 * np.max(np.abs(numeric)))
+
+
+def _settled_hexapod():
+    """The hexapod's C MuJoCo model and its settled pose (C MuJoCo, zero targets), as mjx.Data."""
+    mj_model = hexapod.load_mj_model()
+    d = mujoco.MjData(mj_model)
+    for _ in range(HC.N_SETTLE_STEPS):
+        mujoco.mj_step(mj_model, d)
+    data = mjx.make_data(mjx.put_model(mj_model))  # its integers as in the steps (x64)
+    return mj_model, data.replace(qpos=jnp.asarray(d.qpos), qvel=jnp.asarray(d.qvel))
+
+
+@pytest.mark.slow
+def test_hexapod_gradient_matches_finite_differences_through_foot_contacts():
+    mj_model, settled = _settled_hexapod()
+    options = gradients.GradientOptions(float64=True)
+    physics = hexapod_dynamics.differentiable(options, settled, mj_model, N_SUBSTEPS)
+    weights = jnp.asarray(np.random.default_rng(1).normal(size=mj_model.nq))
+    rng = np.random.default_rng(2)
+    action = jnp.asarray(rng.uniform(-0.25, 0.25, 2 * HC.NUM_JOINTS))
+
+    def loss(action):
+        data = hexapod_dynamics._time_point(
+            physics.differentiable, physics.start_data, action, N_SUBSTEPS, physics.dt,
+            remat=False, differentiable=True,
+        )  # fmt: skip
+        return jnp.vdot(weights, data.qpos), jnp.sum(data._impl.contact.dist < 0)
+
+    value_and_grad = jax.jit(jax.value_and_grad(loss, has_aux=True), compiler_options=_FAST)
+    (_, contacts), grad = value_and_grad(action)
+    assert int(contacts) > 0 and np.all(np.isfinite(grad)) and np.max(np.abs(grad)) > 0
+    eps = 1e-6
+    at = lambda e: float(value_and_grad(action + e)[0][0])
+    for direction in rng.normal(size=(3, action.size)):  # directional derivatives
+        numeric = (at(eps * direction) - at(-eps * direction)) / (2 * eps)
+        np.testing.assert_allclose(np.vdot(grad, direction), numeric, rtol=1e-4)
