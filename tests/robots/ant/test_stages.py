@@ -81,5 +81,3 @@ def test_the_config_refuses_what_the_ant_lacks():
         registry.config("ant", "tiny", grid_dims=3)
     with pytest.raises(ValueError, match="reference_playouts"):
         registry.config("ant", "tiny", reference_playouts=0)
-    with pytest.raises(NotImplementedError, match="not implemented"):
-        registry.get("ant").rl().make_task(None, None)

@@ -12,6 +12,10 @@ relative to the start (30 if the proposer's states hold velocities), the goal mi
 displacement, the fraction of the episode left; ``observe_grid`` adds the predictor's imagined
 grid displacements from the current state (from the raw sigma its run's ``walk_sigma`` says, as
 the walking controller).
+
+A robot on the same machinery (the Ant) reuses it all: its env subclasses
+:class:`HexapodGoalEnv` with its own physics layer and sensors' scale, and the module's functions
+take that env class (``goal_env``).
 """
 
 import jax
@@ -23,19 +27,22 @@ from mjx_affordance import grid, physics
 from mjx_affordance.rl import config as rl_config
 from mjx_affordance.rl import envs
 from mjx_affordance.robots.hexapod import constants as HC
-from mjx_affordance.robots.hexapod import control, dynamics, env, networks, worlds
+from mjx_affordance.robots.hexapod import control, dynamics, networks, worlds
 
 GOALS = ("disc", "grid")
 PHYSICS_STEPS_PER_ENV_STEP = HC.N_SUBSTEPS  # a time point
 
 
-def make_presets(success_radius: float, time_points: int = HC.NUM_TIME_POINTS) -> dict:
-    """RLConfig overrides of the presets, episodes of ``time_points`` (a robot on the same
-    machinery, the Ant, makes its own): 10 epochs x 4 training steps x 10 240 env steps =
-    409 600 env steps (82 M physics steps for the hexapod) in the paper preset; quick: a few
-    minutes on a 2-core CPU."""
+def make_presets(
+    success_radius: float, time_points: int = HC.NUM_TIME_POINTS, goal_radius: float = 8.0
+) -> dict:
+    """RLConfig overrides of the presets, episodes of ``time_points`` and "disc" goals within
+    ``goal_radius`` (a robot on the same machinery, the Ant, makes its own): 10 epochs x 4
+    training steps x 10 240 env steps = 409 600 env steps (82 M physics steps for the hexapod) in
+    the paper preset; quick: a few minutes on a 2-core CPU."""
     paper = dict(
         episode_length=time_points, success_radius=success_radius, goal_source="disc",
+        goal_radius=goal_radius,
         observe_image=False, unroll_length=time_points, num_timesteps=409_600,
         num_envs=2048, batch_size=512, num_minibatches=4, num_eval_envs=512,
     )  # fmt: skip
@@ -76,6 +83,12 @@ class HexapodTask:
 class HexapodGoalEnv(brax_base.Env):
     """Walk to a goal on the plane in ``episode_length`` time points (module docstring)."""
 
+    # The body: its physics layer (whose ``env`` module reads the sensors, and whose
+    # ``action_size`` is the raw action's) and the sensors' xy scale (a robot on the same
+    # machinery, the Ant, subclasses with its own).
+    worlds_class = worlds.Worlds
+    position_scale = HC.POSITION_SCALE
+
     def __init__(
         self,
         action_space: envs.ActionSpace,
@@ -92,7 +105,8 @@ class HexapodGoalEnv(brax_base.Env):
     ):
         """
         Args:
-          action_space: "raw" (36 coefficients) or "affordance" (omega).
+          action_space: "raw" (the physics' action: the hexapod's 36 coefficients) or
+            "affordance" (omega).
           physics: one time point (MJX or C MuJoCo) and the settled start.
           proposer: the trained proposer (needed for "affordance" and ``observe_grid``).
           goal_source: "disc", uniform (by area) in the disc of ``goal_radius`` around the start;
@@ -118,7 +132,7 @@ class HexapodGoalEnv(brax_base.Env):
     def _sensors(self, world) -> jax.Array:
         """[24] or [30] absolute sensors of a world's physics state."""
         qvel = self.physics.qvel(world) if self._velocity else None
-        return env.sensors_from_qpos(self.physics.qpos(world), qvel)
+        return self.physics.env.sensors_from_qpos(self.physics.qpos(world), qvel)
 
     def _goal(self, key: jax.Array) -> jax.Array:
         if self.goal_source == "disc":
@@ -143,7 +157,7 @@ class HexapodGoalEnv(brax_base.Env):
 
     def _relative(self, task: HexapodTask) -> jax.Array:
         """[24] (or [30]) the sensors with xy relative to the start, as the networks see them."""
-        return env.relative_sensors(self._sensors(task.physics), task.origin)
+        return self.physics.env.relative_sensors(self._sensors(task.physics), task.origin)
 
     def _predicted_grid(self, task: HexapodTask, relative: jax.Array) -> jax.Array:
         """[G * 2] imagined final displacements from the start, continuing from now."""
@@ -153,7 +167,7 @@ class HexapodGoalEnv(brax_base.Env):
             self.proposer.model, self.proposer.params, relative, horizon, task.raw_sigma
         )
         final = jnp.take(means, steps_left - 1, axis=1)  # [G, 24]
-        return (final[:, :2] / HC.POSITION_SCALE).reshape(-1)
+        return (final[:, :2] / self.position_scale).reshape(-1)
 
     def interface_grid(self, task: HexapodTask, measured: bool = False) -> jax.Array:
         """[G, 2] the grid policies' final displacements from the start: imagined by the
@@ -168,7 +182,7 @@ class HexapodGoalEnv(brax_base.Env):
 
     def _obs(self, task: HexapodTask) -> jax.Array:
         relative = self._relative(task)
-        displacement = relative[:2] / HC.POSITION_SCALE  # from the start, physical units
+        displacement = relative[:2] / self.position_scale  # from the start, physical units
         left = 1.0 - task.t / self.episode_length
         parts = [task.goal, displacement, task.goal - displacement, relative, left[None]]
         if self.observe_grid:
@@ -214,20 +228,27 @@ class HexapodGoalEnv(brax_base.Env):
 
     @property
     def action_size(self) -> int:
-        return HC.ACTION_SIZE if self.action_space == "raw" else 2
+        return self.physics.action_size if self.action_space == "raw" else 2
 
     @property
     def backend(self) -> str:
         return self.physics.backend
 
 
-def grid_outcomes(physics: worlds.Worlds, proposer: envs.Proposer, time_points: int) -> jax.Array:
+def grid_outcomes(
+    physics: worlds.Worlds,
+    proposer: envs.Proposer,
+    time_points: int,
+    *,
+    goal_env: type[HexapodGoalEnv] = HexapodGoalEnv,
+) -> jax.Array:
     """The TRUE outcome grid [G, 2]: final displacements of the proposer's G grid policies.
 
     Each grid point's policy runs closed loop on the true state from rest for ``time_points``
-    time points (``time_points`` * 200 physics steps per grid point).
+    time points (``time_points`` * ``N_SUBSTEPS`` physics steps per grid point), in
+    ``goal_env`` (the robot's env class).
     """
-    env = HexapodGoalEnv("affordance", physics, proposer=proposer, episode_length=time_points)
+    env = goal_env("affordance", physics, proposer=proposer, episode_length=time_points)
 
     def walk(omega):
         state = env.reset(jax.random.key(0))  # the goal is unused
@@ -248,16 +269,16 @@ def validate(config) -> None:
         raise ValueError(f"observe_image is for the reacher (the {config.robot} has no camera)")
 
 
-def check_devices(config) -> None:
+def check_devices(config, *, goal_env: type[HexapodGoalEnv] = HexapodGoalEnv) -> None:
     """jaxlib's CPU LAPACK can deadlock on batched Cholesky over many worlds (physics.py): on a
-    CPU the hexapod's MJX physics must keep to its safe world count."""
+    CPU the robot's MJX physics (``goal_env``'s) must keep to its safe world count."""
     if physics.resolve_backend(config.sim_backend) == "mjx" and jax.default_backend() == "cpu":
-        safe = physics.serial_lapack_worlds(env.load_mj_model().nv)
+        safe = physics.serial_lapack_worlds(goal_env.worlds_class.env.load_mj_model().nv)
         for name in ("num_envs", "num_eval_envs"):
             if getattr(config, name) > safe:
                 raise ValueError(
-                    f"{name} ({getattr(config, name)}) must be <= {safe} for the hexapod in MJX "
-                    "on a CPU (jaxlib's LAPACK deadlock, physics.py); or sim_backend=mujoco"
+                    f"{name} ({getattr(config, name)}) must be <= {safe} for the {config.robot} "
+                    "in MJX on a CPU (jaxlib's LAPACK deadlock, physics.py); or sim_backend=mujoco"
                 )
 
 
@@ -269,25 +290,35 @@ def proposer(run_config, model, params) -> envs.Proposer:
 
 def _grid_outcome_steps(config, proposer: envs.Proposer) -> int:
     """Physics steps of the true outcome grid (:func:`grid_outcomes`)."""
-    return proposer.model.grid.shape[0] * config.episode_length * PHYSICS_STEPS_PER_ENV_STEP
+    return proposer.model.grid.shape[0] * config.episode_length * config.physics_steps_per_env_step
 
 
-def make_task(config, proposer: envs.Proposer | None) -> envs.Task:
-    """The physics (and for "grid" goals the true outcome grid); goals are drawn per episode."""
-    physics_ = worlds.Worlds(config.sim_backend)
+def make_task(
+    config, proposer: envs.Proposer | None, *, goal_env: type[HexapodGoalEnv] = HexapodGoalEnv
+) -> envs.Task:
+    """The physics of ``goal_env`` (the robot's env class; for "grid" goals also the true outcome
+    grid); goals are drawn per episode."""
+    physics_ = goal_env.worlds_class(config.sim_backend)
     if config.goal_source != "grid":
         return envs.Task(physics_, None, None, None, 0)
-    outcomes = grid_outcomes(physics_, proposer, config.episode_length)
+    outcomes = grid_outcomes(physics_, proposer, config.episode_length, goal_env=goal_env)
     return envs.Task(physics_, None, None, outcomes, _grid_outcome_steps(config, proposer))
 
 
-def make_envs(config, task: envs.Task, action_space: str, proposer) -> tuple:
-    """(training env, evaluation env): the same env (fresh goals of the same distribution). Only
-    the affordance env gets the proposer (and ``observe_grid``), and the raw env for "grid"
-    goals: a raw env never runs the networks."""
+def make_envs(
+    config,
+    task: envs.Task,
+    action_space: str,
+    proposer,
+    *,
+    goal_env: type[HexapodGoalEnv] = HexapodGoalEnv,
+) -> tuple:
+    """(training env, evaluation env) of ``goal_env`` (the robot's env class): the same env (fresh
+    goals of the same distribution). Only the affordance env gets the proposer (and
+    ``observe_grid``), and the raw env for "grid" goals: a raw env never runs the networks."""
     affordance = action_space == "affordance"
     needed = affordance or config.goal_source == "grid"
-    made = HexapodGoalEnv(
+    made = goal_env(
         action_space, task.physics, proposer=proposer if needed else None,
         episode_length=config.episode_length, success_radius=config.success_radius,
         goal_source=config.goal_source, goal_radius=config.goal_radius,
@@ -297,10 +328,18 @@ def make_envs(config, task: envs.Task, action_space: str, proposer) -> tuple:
     return made, made
 
 
-def interface_task(config, task: envs.Task, proposer, steps: int) -> tuple[envs.Task, int]:
+def interface_task(
+    config,
+    task: envs.Task,
+    proposer,
+    steps: int,
+    *,
+    goal_env: type[HexapodGoalEnv] = HexapodGoalEnv,
+) -> tuple[envs.Task, int]:
     """The task for the interface's own controller (with the measured grid from rest, measured
-    here for "disc" goals) and the physics steps of that measurement (once, not per step)."""
+    here in ``goal_env`` for "disc" goals) and the physics steps of that measurement (once, not
+    per step)."""
     if task.grid_outcomes is not None:  # "grid" goals: the task's, counted with the task
         return task, 0
-    outcomes = grid_outcomes(task.physics, proposer, config.episode_length)
+    outcomes = grid_outcomes(task.physics, proposer, config.episode_length, goal_env=goal_env)
     return task._replace(grid_outcomes=outcomes), _grid_outcome_steps(config, proposer)
