@@ -7,6 +7,7 @@ import pathlib
 import numpy as np
 
 from mjx_affordance import viz
+from mjx_affordance.algorithm import evaluate
 
 
 def mean_std(values) -> dict:
@@ -16,19 +17,12 @@ def mean_std(values) -> dict:
     return {"mean": float(np.mean(array)), "std": std, "per_seed": array.tolist()}
 
 
-def _numeric(value) -> bool:
-    return isinstance(value, int | float | np.number) and not isinstance(value, bool)
-
-
 def summarise(per_mode: dict[str, list[dict]]) -> dict:
     """{mode: {metric: mean_std over seeds}} of every number all of a mode's runs report."""
-    summary = {}
-    for mode, runs in per_mode.items():
-        names = [
-            k for k, v in runs[0].items() if _numeric(v) and all(_numeric(r.get(k)) for r in runs)
-        ]
-        summary[mode] = {name: mean_std([r[name] for r in runs]) for name in names}
-    return summary
+    return {
+        mode: {name: mean_std([r[name] for r in runs]) for name in evaluate.shared_numbers(runs)}
+        for mode, runs in per_mode.items()
+    }
 
 
 def table(summary: dict) -> str:

@@ -11,6 +11,8 @@ import pathlib
 import statistics
 import time
 
+import numpy as np
+
 from mjx_affordance import checkpoint, registry, rundir
 from mjx_affordance.algorithm import loop, runs
 
@@ -90,6 +92,17 @@ def report(values: dict, goals: dict) -> str:
     return "\n".join(lines)
 
 
+def _number(value) -> bool:
+    return isinstance(value, int | float | np.number) and not isinstance(value, bool)
+
+
+def shared_numbers(runs: list[dict]) -> list[str]:
+    """The keys (in the first run's order) whose values are numbers in every one of ``runs``."""
+    if not runs:
+        return []
+    return [k for k, v in runs[0].items() if _number(v) and all(_number(r.get(k)) for r in runs)]
+
+
 def summarize_seeds(run_dirs: list[pathlib.Path]) -> dict:
     """Several evaluated runs (seeds) of one robot side by side: every run's metrics (``seeds``,
     by run name), and the ``median``, ``min``, ``max`` and ``spread`` (max - min) over the runs of
@@ -104,10 +117,7 @@ def summarize_seeds(run_dirs: list[pathlib.Path]) -> dict:
     robots = {v["robot"] for v in seeds.values()}
     if len(robots) > 1:
         raise ValueError(f"runs of several robots: {sorted(map(str, robots))}")
-    number = lambda v: isinstance(v, int | float) and not isinstance(v, bool)
-    keys = sorted(set.intersection(*(
-        {k for k, v in values.items() if number(v) and k != "seed"} for values in seeds.values()
-    ))) if seeds else []  # fmt: skip
+    keys = sorted(k for k in shared_numbers(list(seeds.values())) if k != "seed")
     summary = {"runs": len(seeds), "robot": robots.pop() if robots else None}
     for name, of in {"median": statistics.median, "min": min, "max": max}.items():
         summary[name] = {k: float(of(v[k] for v in seeds.values())) for k in keys}
