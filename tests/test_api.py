@@ -46,6 +46,27 @@ def test_the_reacher_reaches_its_grid_and_in_between(reacher):
     assert reacher.policy(grid.omegas[:4]).shape == (4, 8)
 
 
+def test_the_reacher_lookup_finer_than_its_grid_reaches_closer(reacher):
+    """The inverse map's default table (4k - 3 points a side) misses the proposer's own policies'
+    tips by less than the trained k x k grid does (the map is smooth between grid points)."""
+    from mjx_affordance.robots.reacher import affordances
+
+    k = reacher.config.grid_side
+    assert reacher.affordances.lookup.shape == ((4 * k - 3) ** 2, 2)
+    coarse = affordances.ReacherAffordances(
+        reacher.config, reacher.affordances.model, reacher.params, lookup_side=k
+    )
+    omegas = np.random.default_rng(0).uniform(-1, 1, (32, 2)).astype(np.float32)
+    scene, _ = coarse._context(None)
+    targets = coarse._tips(scene, coarse.policy(omegas))  # reachable by construction
+    fine, rough = reacher.reach(targets).error, coarse.reach(targets).error
+    assert np.median(fine) < 0.5 * np.median(rough), (np.median(fine), np.median(rough))
+    with pytest.raises(ValueError, match="lookup_side must be an integer >= 2"):
+        affordances.ReacherAffordances(
+            reacher.config, reacher.affordances.model, reacher.params, lookup_side=1
+        )
+
+
 def test_the_reacher_reaches_in_a_scene_with_obstacles(reacher):
     import jax
 

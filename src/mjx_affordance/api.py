@@ -4,7 +4,7 @@
 
     run = Run.load("results/models/reacher-quick")   # a run directory or an export
     grid = run.outcome_grid()             # the k x k grid's actual and predicted outcomes
-    omega = run.omega_for([3.0, 2.0, 4.0])  # the inverse map of the actual grid at a target
+    omega = run.omega_for([3.0, 2.0, 4.0])  # the inverse map of the actual outcomes at a target
     done = run.reach([3.0, 2.0, 4.0])     # play that policy: done.reached, done.error
     actions = run.policy(omega)           # the proposer's action at any omega
 
@@ -70,7 +70,9 @@ class Run:
 
     def omega_for(self, target, scene=None) -> np.ndarray:
         """The omega ([n], or [N, n] for [N, D] targets) whose interpolated actual outcome is
-        nearest the target (a target outside the grid gets the grid's nearest point)."""
+        nearest the target (a target outside the grid gets the grid's nearest point). The
+        reacher tabulates the actual outcomes on a grid 4x as fine as its k x k one
+        (``affordances.lookup``), the hexapod on its k x k grid."""
         return _numpy(self.affordances.omega_for(target, scene))
 
     def reach(self, target, scene=None) -> types.Reached:

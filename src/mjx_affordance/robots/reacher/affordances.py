@@ -5,6 +5,13 @@ A context is a scene (``env.Scene``, e.g. ``env.sample_scene(key)``; None: the o
 scene). The outcome is the arm's tip (3-D, world units). Every outcome is measured on the TRUE
 simulator of the run's ``sim_backend`` (C MuJoCo on a CPU, MJX elsewhere); depth images come
 from MJX.
+
+The inverse map (``omega_for``, ``reach``) interpolates the proposer's actual outcomes tabulated
+on a grid finer than the trained k x k one (``lookup_side``, by default 4k - 3: the k x k points
+and three between each pair). The trained map is smooth between its grid points, so the lookup's
+error falls as its spacing squared: on the reacher's ``paper`` runs, targets that the proposer's
+own policies reach are missed by 2.3-2.6 % of the dome's radius with the 9 x 9 table, 0.7-0.8 %
+with 17 x 17 and 0.2 % with 33 x 33 (results/reacher-inverse-density-cpu).
 """
 
 import functools
@@ -18,23 +25,35 @@ from mjx_affordance.robots.reacher import env, learner, sim
 from mjx_affordance.robots.reacher.config import ReacherConfig
 
 TIP_SIZE = 3
+LOOKUP_REFINE = 4  # the default lookup's spacing: the trained grid's over this
 
 
 class ReacherAffordances(types.Affordances):
     """The reacher's :class:`types.Affordances` of trained ``params``."""
 
     def __init__(self, config: ReacherConfig, model: learner.ReacherModel, params: dict,
-                 batch: int = 64):  # fmt: skip
-        """``batch``: worlds per compiled MJX call (images; outcomes on the MJX backend)."""
+                 batch: int = 64, lookup_side: int | None = None):  # fmt: skip
+        """``batch``: worlds per compiled MJX call (images; outcomes on the MJX backend).
+        ``lookup_side``: points per axis of the inverse map's table (>= 2; None:
+        ``LOOKUP_REFINE * (k - 1) + 1``, or k for the original's asymmetric grid, whose values a
+        finer table would not share; k: the trained grid itself)."""
+        fine = LOOKUP_REFINE * (model.side - 1) + 1 if model.symmetric else model.side
+        side = fine if lookup_side is None else lookup_side
+        if isinstance(side, bool) or not isinstance(side, int) or side < 2:
+            raise ValueError(f"lookup_side must be an integer >= 2 or None, got {lookup_side!r}")
+        if not model.symmetric and side != model.side:
+            raise ValueError(f"lookup_side {side} needs symmetric_grid = true (the grid's k is "
+                             f"{model.side})")  # fmt: skip
         self.config, self.model, self.params = config, model, params
         self.simulator = sim.Simulator(config.sim_backend, batch)
-        self._free = None  # the obstacle-free scene's (image, actual tips), made on first use
+        self.lookup = grid.make_control_grid(side, model.dims, symmetric=model.symmetric)
+        self._free = {}  # the obstacle-free scene's (scene, image, actual tips) per table
         encoder = jax.lax.stop_gradient(params["predictor"])
         self._features = jax.jit(lambda image: learner.features(model, encoder, image))
         self._act = jax.jit(jax.vmap(model.nets.proposer.apply, (None, None, 0)))
         self._predicted = jax.jit(lambda image: learner.predicted_grid(model, params, image))
         invert = functools.partial(
-            grid.omega_for_target, side=model.side, symmetric=model.symmetric, dims=model.dims
+            grid.omega_for_target, side=side, symmetric=model.symmetric, dims=model.dims
         )
         self._invert = jax.jit(jax.vmap(invert, (None, 0)))
 
@@ -56,18 +75,20 @@ class ReacherAffordances(types.Affordances):
     def _actions(self, image: jax.Array, omegas: jax.Array) -> jax.Array:
         return self._act(self.params["proposer"], self._features(image), omegas)
 
-    def _actual(self, scene) -> tuple[env.Scene, jax.Array, jax.Array]:
-        """The scene, its image and its actual grid tips [G, 3] (the free scene's are kept)."""
-        if scene is None and self._free is not None:
-            return self._free
+    def _actual(self, scene, table: str = "lookup") -> tuple[env.Scene, jax.Array, jax.Array]:
+        """The scene, its image and the actual tips [G, 3] of ``table``'s omegas ("grid": the
+        trained grid's, "lookup": the inverse map's); the free scene's are kept."""
+        if scene is None and table in self._free:
+            return self._free[table]
+        omegas = self.model.grid if table == "grid" else self.lookup
         scene_, image = self._context(scene)
-        found = (scene_, image, self._tips(scene_, self._actions(image, self.model.grid)))
+        found = (scene_, image, self._tips(scene_, self._actions(image, omegas)))
         if scene is None:
-            self._free = found
+            self._free[table] = found
         return found
 
     def outcome_grid(self, scene=None) -> types.OutcomeGrid:
-        scene, image, actual = self._actual(scene)
+        scene, image, actual = self._actual(scene, "grid")
         predicted = self._predicted(image)[:, learner.TIP]
         return types.OutcomeGrid(self.model.grid, actual, predicted)
 
@@ -89,7 +110,7 @@ class ReacherAffordances(types.Affordances):
         """The arm's target angles [..., 8] (rad, held from rest) at control points [..., n] in
         the scene ``context`` (None: obstacle-free)."""
         points, single = grid.as_points(omegas, self.model.dims, "omegas")
-        cached = context is None and self._free is not None
-        image = self._free[1] if cached else self._context(context)[1]
+        cached = context is None and self._free
+        image = next(iter(self._free.values()))[1] if cached else self._context(context)[1]
         actions = self._actions(image, jnp.asarray(points))
         return actions[0] if single else actions
