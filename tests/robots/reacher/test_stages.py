@@ -143,8 +143,10 @@ def test_evaluate_writes_metrics_and_figures(full_run):
         "blind_min_spacing", "aware_coverage", "blind_coverage", "free_fold_fraction",
         "wall_clock_collect_s", "wall_clock_predictor_s", "wall_clock_proposer_s",
         "policy_reach_error_median_free", "policy_reach_error_rel_median_obstacles",
+        "policy_reach_error_median_free_lookup", "policy_reach_error_rel_median_obstacles_lookup",
     ):  # fmt: skip
         assert np.isfinite(saved[key]), key
+    assert saved["lookup_side"] == 4 * tiny_config().grid_side - 3
     assert saved == json.loads(json.dumps(values))
     config, _, _ = runs.load_run(out)  # free targets, then at least one per obstacle scene
     per_scene = max(1, config.eval_policy_targets // config.eval_scenes)

@@ -26,6 +26,9 @@ class Reacher(types.Robot):
         "reach_error_rel_median_free": ("<=", 0.05),
         "policy_reach_error_rel_median_free": ("<=", 0.01),
         "policy_reach_error_rel_median_obstacles": ("<=", 0.0075),
+        # the same goals for the finer table that mjx_affordance.Run inverts on
+        "policy_reach_error_rel_median_free_lookup": ("<=", 0.01),
+        "policy_reach_error_rel_median_obstacles_lookup": ("<=", 0.0075),
         "aware_beats_blind_min_spacing": (">=", 0.5),
         "aware_beats_blind_coverage": (">=", 0.5),
     }

@@ -28,6 +28,12 @@ TIP_SIZE = 3
 LOOKUP_REFINE = 4  # the default lookup's spacing: the trained grid's over this
 
 
+def default_lookup_side(model: learner.ReacherModel) -> int:
+    """The inverse map's default table side: ``LOOKUP_REFINE * (k - 1) + 1``, or k for the
+    original's asymmetric grid, whose values a finer table would not share."""
+    return LOOKUP_REFINE * (model.side - 1) + 1 if model.symmetric else model.side
+
+
 class ReacherAffordances(types.Affordances):
     """The reacher's :class:`types.Affordances` of trained ``params``."""
 
@@ -35,10 +41,8 @@ class ReacherAffordances(types.Affordances):
                  batch: int = 64, lookup_side: int | None = None):  # fmt: skip
         """``batch``: worlds per compiled MJX call (images; outcomes on the MJX backend).
         ``lookup_side``: points per axis of the inverse map's table (>= 2; None:
-        ``LOOKUP_REFINE * (k - 1) + 1``, or k for the original's asymmetric grid, whose values a
-        finer table would not share; k: the trained grid itself)."""
-        fine = LOOKUP_REFINE * (model.side - 1) + 1 if model.symmetric else model.side
-        side = fine if lookup_side is None else lookup_side
+        :func:`default_lookup_side`; k: the trained grid itself)."""
+        side = default_lookup_side(model) if lookup_side is None else lookup_side
         if isinstance(side, bool) or not isinstance(side, int) or side < 2:
             raise ValueError(f"lookup_side must be an integer >= 2 or None, got {lookup_side!r}")
         if not model.symmetric and side != model.side:

@@ -32,6 +32,9 @@ actual grid and played out:
 - ``reach_radius_median``: median distance of the free scene's reference tips (random actions)
   from the first pivot: the measured radius of the reachable dome.
 - ``policy_reach_error_rel_median_free`` / ``..._obstacles``: the same over that radius.
+- ``..._free_lookup`` / ``..._obstacles_lookup`` of both: the same targets inverted on the table
+  that ``mjx_affordance.Run`` inverts on (``affordances.py``): the actual outcomes at a grid of
+  ``lookup_side`` points a side (4k - 3), finer than the trained k x k grid.
 """
 
 import pathlib
@@ -43,8 +46,8 @@ import numpy as np
 
 from mjx_affordance import grid, losses
 from mjx_affordance.algorithm import evaluate as evaluation
+from mjx_affordance.robots.reacher import affordances, env, figures, learner, sim
 from mjx_affordance.robots.reacher import constants as RC
-from mjx_affordance.robots.reacher import env, figures, learner, sim
 from mjx_affordance.robots.reacher.config import ReacherConfig
 
 _EVAL_STREAM = 999_999  # fold_in index of the held-out scenes (training uses 0..cycles+1)
@@ -172,7 +175,7 @@ def evaluate_reacher(
     radius = float(np.median(np.linalg.norm(np.asarray(ref_tips[0]) - RC.FIRST_PIVOT, axis=-1)))
     metrics.update(policy_reach(config, model, params, simulator, scenes, images, aware_tips))
     metrics["reach_radius_median"] = radius
-    for name in ("free", "obstacles"):
+    for name in ("free", "obstacles", "free_lookup", "obstacles_lookup"):
         metrics[f"policy_reach_error_rel_median_{name}"] = (
             metrics[f"policy_reach_error_median_{name}"] / radius
         )
@@ -187,8 +190,8 @@ def evaluate_reacher(
 
 
 def policy_reach(config, model, params, simulator, scenes, images, aware_tips) -> dict:
-    """``policy_reach_error_median_free`` / ``..._obstacles`` (module docstring) over scenes [S]
-    (scene 0 free) with their images [S, 24, 24] and actual grid tips [S, G, 3]."""
+    """``policy_reach_error_median_*`` and their ``_lookup`` twins (module docstring) over scenes
+    [S] (scene 0 free) with their images [S, 24, 24] and actual grid tips [S, G, 3]."""
     n_free, n_obstacle_scenes = config.eval_policy_targets, config.eval_scenes
     per_scene = max(1, n_free // n_obstacle_scenes)
     scene = np.concatenate(
@@ -197,23 +200,34 @@ def policy_reach(config, model, params, simulator, scenes, images, aware_tips) -
     key = jax.random.fold_in(jax.random.key(config.seed), _POLICY_STREAM)
     omegas = jax.random.uniform(key, (len(scene), config.grid_dims), minval=-1, maxval=1)
     encoder = jax.lax.stop_gradient(params["predictor"])
-    feats = jax.jit(jax.vmap(lambda i: learner.features(model, encoder, i)))(images)[scene]
+    feats = jax.jit(jax.vmap(lambda i: learner.features(model, encoder, i)))(images)
     act = jax.jit(jax.vmap(model.nets.proposer.apply, (None, 0, 0)))
     played = jax.tree.map(lambda x: x[scene], scenes)
-    targets = simulator.outcomes(played, act(params["proposer"], feats, omegas))[:, learner.TIP]
-    invert = jax.vmap(
-        lambda t, o: grid.omega_for_target(
-            o, t, config.grid_side, symmetric=config.symmetric_grid, dims=config.grid_dims
-        )
+    targets = simulator.outcomes(played, act(params["proposer"], feats[scene], omegas))
+    targets = targets[:, learner.TIP]
+    lookup_side = affordances.default_lookup_side(model)
+    lookup = grid.make_control_grid(lookup_side, config.grid_dims, symmetric=config.symmetric_grid)
+    n_lookup = lookup.shape[0]
+    lookup_actions = act(  # every scene's actions at the lookup table's omegas
+        params["proposer"], jnp.repeat(feats, n_lookup, axis=0), jnp.tile(lookup, (len(feats), 1))
     )
-    omega = jax.jit(invert)(targets, jnp.asarray(aware_tips)[scene])
-    reached = simulator.outcomes(played, act(params["proposer"], feats, omega))[:, learner.TIP]
-    errors = np.asarray(jnp.linalg.norm(reached - targets, axis=-1))
-    return {
-        "policy_reach_error_median_free": float(np.median(errors[:n_free])),
-        "policy_reach_error_median_obstacles": float(np.median(errors[n_free:])),
-        "policy_reach_targets": int(len(scene)),
-    }
+    repeated = jax.tree.map(lambda x: jnp.repeat(x, n_lookup, axis=0), scenes)
+    lookup_tips = simulator.outcomes(repeated, lookup_actions)[:, learner.TIP]
+    lookup_tips = lookup_tips.reshape(len(feats), n_lookup, -1)  # [S, L, 3]
+    metrics = {"policy_reach_targets": int(len(scene)), "lookup_side": lookup_side}
+    inverse_tables = {"": (config.grid_side, aware_tips), "_lookup": (lookup_side, lookup_tips)}
+    for suffix, (side, tips) in inverse_tables.items():
+        invert = jax.vmap(
+            lambda t, o, side=side: grid.omega_for_target(
+                o, t, side, symmetric=config.symmetric_grid, dims=config.grid_dims
+            )
+        )
+        omega = jax.jit(invert)(targets, jnp.asarray(tips)[scene])
+        reached = simulator.outcomes(played, act(params["proposer"], feats[scene], omega))
+        errors = np.asarray(jnp.linalg.norm(reached[:, learner.TIP] - targets, axis=-1))
+        metrics[f"policy_reach_error_median_free{suffix}"] = float(np.median(errors[:n_free]))
+        metrics[f"policy_reach_error_median_obstacles{suffix}"] = float(np.median(errors[n_free:]))
+    return metrics
 
 
 def evaluate(out: pathlib.Path, config: ReacherConfig, stages, state: dict, history: list) -> dict:
