@@ -38,16 +38,8 @@ def grid_tips(config, model, params, simulator, scenes, images, side: int) -> ja
     """The actual tips [S, side**dims, 3] of the proposer's actions on a side-point grid."""
     omegas = grid.make_control_grid(side, config.grid_dims, symmetric=config.symmetric_grid)
     encoder = jax.lax.stop_gradient(params["predictor"])
-
-    def actions(image):
-        feats = learner.features(model, encoder, image)
-        act = jax.vmap(model.nets.proposer.apply, (None, None, 0))
-        return act(params["proposer"], feats, omegas)
-
-    acts = jax.jit(jax.vmap(actions))(images)  # [S, G, 8]
-    repeated = jax.tree.map(lambda x: jnp.repeat(x, omegas.shape[0], axis=0), scenes)
-    outcomes = simulator.outcomes(repeated, acts.reshape(-1, acts.shape[-1]))
-    return outcomes.reshape(acts.shape[0], omegas.shape[0], -1)[..., learner.TIP]
+    feats = jax.jit(jax.vmap(lambda i: learner.features(model, encoder, i)))(images)
+    return metrics.table_tips(model, params, simulator, scenes, feats, omegas)
 
 
 def study(run_dir: pathlib.Path, sides, eval_scenes: int | None, target_seed):

@@ -189,6 +189,18 @@ def evaluate_reacher(
     return metrics, arrays
 
 
+def table_tips(model, params, simulator, scenes, feats, omegas) -> jax.Array:
+    """The actual tips [S, L, 3] of the proposer's actions at control points ``omegas`` [L, n] in
+    every scene of ``scenes`` [S], from the scenes' encoder features ``feats`` [S, F]."""
+    n, per_scene = feats.shape[0], omegas.shape[0]
+    act = jax.jit(jax.vmap(model.nets.proposer.apply, (None, 0, 0)))
+    actions = act(
+        params["proposer"], jnp.repeat(feats, per_scene, axis=0), jnp.tile(omegas, (n, 1))
+    )
+    repeated = jax.tree.map(lambda x: jnp.repeat(x, per_scene, axis=0), scenes)
+    return simulator.outcomes(repeated, actions)[:, learner.TIP].reshape(n, per_scene, -1)
+
+
 def policy_reach(config, model, params, simulator, scenes, images, aware_tips) -> dict:
     """``policy_reach_error_median_*`` and their ``_lookup`` twins (module docstring) over scenes
     [S] (scene 0 free) with their images [S, 24, 24] and actual grid tips [S, G, 3]."""
@@ -202,18 +214,12 @@ def policy_reach(config, model, params, simulator, scenes, images, aware_tips) -
     encoder = jax.lax.stop_gradient(params["predictor"])
     feats = jax.jit(jax.vmap(lambda i: learner.features(model, encoder, i)))(images)
     act = jax.jit(jax.vmap(model.nets.proposer.apply, (None, 0, 0)))
-    played = jax.tree.map(lambda x: x[scene], scenes)
-    targets = simulator.outcomes(played, act(params["proposer"], feats[scene], omegas))
+    played, played_feats = jax.tree.map(lambda x: x[scene], scenes), feats[scene]
+    targets = simulator.outcomes(played, act(params["proposer"], played_feats, omegas))
     targets = targets[:, learner.TIP]
     lookup_side = affordances.default_lookup_side(model)
     lookup = grid.make_control_grid(lookup_side, config.grid_dims, symmetric=config.symmetric_grid)
-    n_lookup = lookup.shape[0]
-    lookup_actions = act(  # every scene's actions at the lookup table's omegas
-        params["proposer"], jnp.repeat(feats, n_lookup, axis=0), jnp.tile(lookup, (len(feats), 1))
-    )
-    repeated = jax.tree.map(lambda x: jnp.repeat(x, n_lookup, axis=0), scenes)
-    lookup_tips = simulator.outcomes(repeated, lookup_actions)[:, learner.TIP]
-    lookup_tips = lookup_tips.reshape(len(feats), n_lookup, -1)  # [S, L, 3]
+    lookup_tips = table_tips(model, params, simulator, scenes, feats, lookup)
     metrics = {"policy_reach_targets": int(len(scene)), "lookup_side": lookup_side}
     inverse_tables = {"": (config.grid_side, aware_tips), "_lookup": (lookup_side, lookup_tips)}
     for suffix, (side, tips) in inverse_tables.items():
@@ -223,7 +229,7 @@ def policy_reach(config, model, params, simulator, scenes, images, aware_tips) -
             )
         )
         omega = jax.jit(invert)(targets, jnp.asarray(tips)[scene])
-        reached = simulator.outcomes(played, act(params["proposer"], feats[scene], omega))
+        reached = simulator.outcomes(played, act(params["proposer"], played_feats, omega))
         errors = np.asarray(jnp.linalg.norm(reached[:, learner.TIP] - targets, axis=-1))
         metrics[f"policy_reach_error_median_free{suffix}"] = float(np.median(errors[:n_free]))
         metrics[f"policy_reach_error_median_obstacles{suffix}"] = float(np.median(errors[n_free:]))
