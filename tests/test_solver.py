@@ -1,8 +1,8 @@
 """solver.py: the differentiable constraint solver against mjx.step, and the true mode's physics
-gradient against central finite differences through contacts, on both robots.
+gradients against central finite differences through contacts, on both robots.
 
 The reacher's is the configuration its true mode trains through (arm.xml, its solver settings,
-``sim.differentiable`` with the default GradientOptions, ``sim.reach_outcome``), in float64 and
+``sim.differentiable``, ``sim.reach_outcome``, both ``solver_gradient`` settings), in float64 and
 for 20 of a reach's 100 substeps: a sphere placed against the upright arm keeps contacts active
 from the first step, and the servos push segment 2 into it. The hexapod's is its true mode's
 time point (``dynamics.differentiable``: the force-limited step with the differentiable solver)
@@ -65,23 +65,29 @@ def test_step_matches_mjx_step_with_contacts():
 
 
 @pytest.mark.slow
-def test_reach_gradient_matches_finite_differences_through_contacts():
+def test_reach_gradients_match_finite_differences_through_contacts():
+    """Both solver gradients (through the iterations, and implicit at the solution), one program."""
     physics = reacher_sim.differentiable(gradients.GradientOptions(float64=True))
     weights = jnp.asarray(np.random.default_rng(0).normal(size=24))
 
-    def loss(action):
+    def loss(action, solver_gradient):
         outcome = reacher_sim.reach_outcome(
-            physics.differentiable, _scene(), action, N_SUBSTEPS, True
+            physics.differentiable, _scene(), action, N_SUBSTEPS, True, solver_gradient
         )
         return jnp.vdot(weights, outcome)
 
-    value_and_grad = jax.jit(jax.value_and_grad(loss), compiler_options=_FAST)  # one program
-    _, grad = value_and_grad(jnp.asarray(ACTION))
-    assert np.all(np.isfinite(grad)) and np.max(np.abs(grad)) > 0
+    both = jax.jit(
+        lambda a: {g: jax.value_and_grad(loss)(a, g) for g in solver.SOLVER_GRADIENTS},
+        compiler_options=_FAST,
+    )
+    results = both(jnp.asarray(ACTION))
     eps = 1e-6
-    at = lambda e: float(value_and_grad(jnp.asarray(ACTION + e))[0])
+    at = lambda e: float(both(jnp.asarray(ACTION + e))["unrolled"][0])
     numeric = [(at(eps * e) - at(-eps * e)) / (2 * eps) for e in np.eye(8)]
-    np.testing.assert_allclose(grad, numeric, rtol=1e-4, atol=1e-6 * np.max(np.abs(numeric)))
+    for value, grad in results.values():
+        np.testing.assert_allclose(value, results["unrolled"][0], rtol=1e-10)
+        assert np.all(np.isfinite(grad)) and np.max(np.abs(grad)) > 0
+        np.testing.assert_allclose(grad, numeric, rtol=1e-4, atol=1e-6 * np.max(np.abs(numeric)))
 
 
 def _settled_hexapod():
@@ -95,7 +101,8 @@ def _settled_hexapod():
 
 
 @pytest.mark.slow
-def test_hexapod_gradient_matches_finite_differences_through_foot_contacts():
+def test_hexapod_gradients_match_finite_differences_through_foot_contacts():
+    """Both solver gradients, one program, as the reacher's."""
     mj_model, settled = _settled_hexapod()
     options = gradients.GradientOptions(float64=True)
     physics = hexapod_dynamics.differentiable(options, settled, mj_model, N_SUBSTEPS)
@@ -103,18 +110,25 @@ def test_hexapod_gradient_matches_finite_differences_through_foot_contacts():
     rng = np.random.default_rng(2)
     action = jnp.asarray(rng.uniform(-0.25, 0.25, 2 * HC.NUM_JOINTS))
 
-    def loss(action):
+    def loss(action, solver_gradient):
         data = hexapod_dynamics._time_point(
             physics.differentiable, physics.start_data, action, N_SUBSTEPS, physics.dt,
-            remat=False, differentiable=True,
+            remat=False, differentiable=True, solver_gradient=solver_gradient,
         )  # fmt: skip
         return jnp.vdot(weights, data.qpos), jnp.sum(data._impl.contact.dist < 0)
 
-    value_and_grad = jax.jit(jax.value_and_grad(loss, has_aux=True), compiler_options=_FAST)
-    (_, contacts), grad = value_and_grad(action)
-    assert int(contacts) > 0 and np.all(np.isfinite(grad)) and np.max(np.abs(grad)) > 0
+    both = jax.jit(
+        lambda a: {
+            g: jax.value_and_grad(loss, has_aux=True)(a, g) for g in solver.SOLVER_GRADIENTS
+        },
+        compiler_options=_FAST,
+    )
+    results = both(action)
     eps = 1e-6
-    at = lambda e: float(value_and_grad(action + e)[0][0])
-    for direction in rng.normal(size=(3, action.size)):  # directional derivatives
-        numeric = (at(eps * direction) - at(-eps * direction)) / (2 * eps)
-        np.testing.assert_allclose(np.vdot(grad, direction), numeric, rtol=1e-4)
+    at = lambda e: float(both(action + e)["unrolled"][0][0])
+    directions = rng.normal(size=(3, action.size))
+    numeric = [(at(eps * d) - at(-eps * d)) / (2 * eps) for d in directions]  # directional
+    for (value, contacts), grad in results.values():
+        np.testing.assert_allclose(value, results["unrolled"][0][0], rtol=1e-10)
+        assert int(contacts) > 0 and np.all(np.isfinite(grad)) and np.max(np.abs(grad)) > 0
+        np.testing.assert_allclose(directions @ np.asarray(grad), numeric, rtol=1e-4)

@@ -8,9 +8,11 @@ The MJX modes differentiate a model copy whose constraint solver reverse mode ca
 - ``learned``: forward and backward through the predictor (the paper).
 - ``true``: forward and backward through MJX, with the differentiable model copy
   (``opt.iterations = solver_iterations``, ``ls_iterations``) stepped by ``solver.step``:
-  MJX's solver is a ``while_loop``, which reverse mode cannot differentiate, so the copy's solver
-  runs as a scan (``solver.py``). With ONE iteration (the former default) the solver does not
-  converge on contacts and the rollouts blow up (``results/true-gradients-cpu/``).
+  MJX's solver is a ``while_loop``, which reverse mode cannot differentiate, so the gradient
+  passes the solver by the implicit function theorem at its solution (``solver_gradient``, the
+  default) or through its iterations run as a scan (``solver.py``). With ONE iteration (an
+  earlier default) the solver does not converge on contacts and the rollouts blow up
+  (``results/true-gradients-cpu/``).
 - ``hybrid``: decoupled backpropagation (DMO, Amigo et al., CoRL 2025): the values are the TRUE
   outcomes of the accurate solver, the gradients the predictor's Jacobians at the true states:
   ``next = predicted + stop_gradient(true - predicted)`` (:func:`straight_through`).
@@ -24,6 +26,8 @@ from typing import Literal
 import jax
 import jax.numpy as jnp
 from mujoco import mjx
+
+from mjx_affordance import solver
 
 Mode = Literal["learned", "true", "hybrid"]
 
@@ -46,6 +50,12 @@ class GradientOptions:
         and 4 iterations gave finite gradients of norm up to 5e6 where 8 gave at most 25
         (``results/true-gradients-cpu/``).
       ls_iterations: its line-search steps (the MJCFs: 8).
+      solver_gradient: how the gradient passes the constraint solver (``solver.py``):
+        "implicit" (the values of MJX's own solver, the gradient from the implicit function
+        theorem at its solution) or "unrolled" (through its iterations, line search included).
+        On 12 worlds of a trained reacher grid (9 of them pressing into obstacles), float32, the
+        implicit Jacobian was within 10 % of float64 finite differences in 11, the unrolled one
+        in 8, and up to 7.5x off in the others (``results/true-gradients-cpu/``).
       float64: run the physics in float64 (outputs come back in the networks' dtype). Needs
         ``jax_enable_x64``; analytical gradients of long rollouts are much better in float64
         (MJX APG tutorial, brax APG's ``use_float64``).
@@ -72,6 +82,7 @@ class GradientOptions:
 
     solver_iterations: int = 8
     ls_iterations: int = 8
+    solver_gradient: solver.SolverGradient = "implicit"
     float64: bool = False
     clip_norm: float | None = None
     nan_to_zero: bool = True
@@ -88,6 +99,11 @@ class GradientOptions:
             )
         if not isinstance(self.ls_iterations, int) or self.ls_iterations < 1:
             raise ValueError(f"ls_iterations must be an integer >= 1, got {self.ls_iterations}")
+        if self.solver_gradient not in solver.SOLVER_GRADIENTS:
+            raise ValueError(
+                f"solver_gradient must be one of {', '.join(solver.SOLVER_GRADIENTS)}, got "
+                f"{self.solver_gradient!r}"
+            )
         if self.clip_norm is not None and not 0 < self.clip_norm < math.inf:
             raise ValueError(f"clip_norm must be > 0 and finite, or None, got {self.clip_norm}")
         for name in ("segment", "truncate"):

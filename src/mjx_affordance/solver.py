@@ -7,11 +7,20 @@ solver does not converge on stiff contacts: the arm's servos (kp up to 44 800) p
 (``results/true-gradients-cpu/``). :func:`solve` runs the same iterations (MJX's own body,
 convergence test and warmstart) as a ``lax.scan`` of ``opt.iterations`` steps that turn into
 no-ops once converged: MJX's ``_while_loop_scan``, which its line search already uses. Its values
-are the accurate solver's and reverse mode follows them.
+are the accurate solver's and reverse mode follows them (``gradient="unrolled"``).
+
+:func:`solve_implicit` (``gradient="implicit"``) instead takes the values of MJX's own solver (its
+``while_loop``, under ``stop_gradient``) and its gradients from the implicit function theorem at
+the solution: the constraint solver minimises a convex cost over ``qacc``, so at the optimum
+``grad(qacc*, inputs) = 0`` and ``d qacc* / d inputs = -H^-1 d grad / d inputs``, with ``H`` the
+Newton Hessian (``M + J^T D J`` over the active constraints). Differentiating the iterations
+instead also differentiates the line search and the active-set changes between them.
 
 Built on MJX's private solver functions (``mujoco.mjx._src.solver``), pinned with mujoco-mjx;
 ``tests/test_solver.py`` checks :func:`step` against ``mjx.step``.
 """
+
+from typing import Literal
 
 import jax
 import jax.numpy as jnp
@@ -20,6 +29,9 @@ from mujoco import mjx
 from mujoco.mjx._src import math as mjx_math
 from mujoco.mjx._src import sensor as mjx_sensor
 from mujoco.mjx._src import solver as mjx_solver
+
+SolverGradient = Literal["unrolled", "implicit"]
+SOLVER_GRADIENTS: tuple[str, ...] = ("unrolled", "implicit")
 
 
 def solve(m: mjx.Model, d: mjx.Data) -> mjx.Data:
@@ -63,8 +75,26 @@ def solve(m: mjx.Model, d: mjx.Data) -> mjx.Data:
     )
 
 
-def forward(m: mjx.Model, d: mjx.Data) -> mjx.Data:
-    """``mjx.forward`` with :func:`solve` (MJX 3.17's ``forward.forward``, JAX backend)."""
+def solve_implicit(m: mjx.Model, d: mjx.Data) -> mjx.Data:
+    """MJX's ``solve`` (its values) with implicit-function gradients (module docstring); needs
+    the Newton solver (the MJCFs' default), whose ``Mgrad`` is ``H^-1 grad``."""
+    if m.opt.solver != mjx.SolverType.NEWTON:
+        raise ValueError(f"implicit solver gradients need the Newton solver, got {m.opt.solver}")
+    stop = jax.lax.stop_gradient
+    qacc_star = stop(mjx_solver.solve(m, stop(d)).qacc)
+    # At the solution grad ~ 0: qacc keeps its value and gets -d(H^-1 grad) = -H^-1 d grad (the
+    # H-derivative term is multiplied by grad ~ 0).
+    ctx = mjx_solver.Context.create(m, d.replace(qacc=qacc_star))
+    qacc = qacc_star - (ctx.Mgrad - stop(ctx.Mgrad))
+    out = mjx_solver.Context.create(m, d.replace(qacc=qacc), grad=False)
+    return d.tree_replace(
+        {"qfrc_constraint": out.qfrc_constraint, "qacc": qacc, "_impl.efc_force": out.efc_force}
+    )
+
+
+def forward(m: mjx.Model, d: mjx.Data, gradient: SolverGradient = "unrolled") -> mjx.Data:
+    """``mjx.forward`` with :func:`solve` (``gradient="unrolled"``) or :func:`solve_implicit`
+    (MJX 3.17's ``forward.forward``, JAX backend)."""
     d = mjx.fwd_position(m, d)
     d = mjx_sensor.sensor_pos(m, d)
     d = mjx.fwd_velocity(m, d)
@@ -73,14 +103,14 @@ def forward(m: mjx.Model, d: mjx.Data) -> mjx.Data:
     d = mjx.fwd_acceleration(m, d)
     if d._impl.efc_J.size == 0:
         return d.replace(qacc=d.qacc_smooth)
-    d = solve(m, d)
+    d = solve_implicit(m, d) if gradient == "implicit" else solve(m, d)
     return mjx_sensor.sensor_acc(m, d)
 
 
-def step(m: mjx.Model, d: mjx.Data) -> mjx.Data:
+def step(m: mjx.Model, d: mjx.Data, gradient: SolverGradient = "unrolled") -> mjx.Data:
     """``mjx.step`` with :func:`forward`: the values of ``mjx.step``, differentiable in reverse
     mode for any ``opt.iterations``."""
-    d = forward(m, d)
+    d = forward(m, d, gradient)
     if m.opt.integrator == mjx.IntegratorType.EULER:
         return mjx.euler(m, d)
     if m.opt.integrator == mjx.IntegratorType.RK4:

@@ -441,6 +441,8 @@ def test_bad_options_and_modes_fail_before_compiling():
         hexapod_dynamics.make_rollout("true", 2)
     with pytest.raises(ValueError, match="solver_iterations must be an integer >= 1"):
         gradients.GradientOptions(solver_iterations=0).validate()
+    with pytest.raises(ValueError, match="solver_gradient must be one of unrolled, implicit"):
+        gradients.GradientOptions(solver_gradient="adjoint").validate()
     with pytest.raises(ValueError, match="segment must be"):
         gradients.GradientOptions(segment=0).validate()
     with jax.enable_x64(False), pytest.raises(ValueError, match="jax_enable_x64"):

@@ -11,6 +11,7 @@ physics' ``start_data`` (its sensors must be ``start``'s up to xy). gradients.py
 agreement check, the evaluation and the walking controller read too.
 """
 
+import functools
 from typing import NamedTuple
 
 import jax
@@ -128,13 +129,17 @@ def differentiable(
 
 
 def _time_point(
-    model: mjx.Model, data: mjx.Data, action, n_substeps: int, dt: float, remat, differentiable
-):
+    model: mjx.Model, data: mjx.Data, action, n_substeps: int, dt: float, remat, differentiable,
+    solver_gradient: solver.SolverGradient = "unrolled",
+):  # fmt: skip
     """ONE world, one time point of the clock gait ``action`` [36] (env.simulate_action with
     a free number of substeps and an optionally rematerialised step; ``differentiable``: with
-    the constraint solver reverse mode can follow, ``solver.forward``)."""
+    the constraint solver reverse mode can follow, ``solver.forward``, its gradient
+    ``solver_gradient``)."""
     targets = env.clock_targets(action, n_substeps, dt).astype(data.qpos.dtype)
-    forward = solver.forward if differentiable else mjx.forward
+    forward = mjx.forward
+    if differentiable:
+        forward = functools.partial(solver.forward, gradient=solver_gradient)
     step = gradients.step_fn(lambda m, d: physics_lib.step_force_limited(m, d, forward), remat)
     data, _ = physics_lib.run_ctrl(model, data, targets, step=step)
     return data
@@ -234,7 +239,10 @@ def make_rollout(
     n, dt, remat = physics.n_substeps, physics.dt, options.remat
     accurate = lambda d, a: _time_point(physics.accurate, d, a, n, dt, False, False)
     differentiable_step = gradients.guard_gradient(
-        lambda d, a: _time_point(physics.differentiable, d, a, n, dt, remat, True), options
+        lambda d, a: _time_point(
+            physics.differentiable, d, a, n, dt, remat, True, options.solver_gradient
+        ),
+        options,
     )
     dtype = physics.accurate.body_mass.dtype
 

@@ -48,7 +48,10 @@ def make_rollout(
     n, remat = physics.n_substeps, options.remat
     accurate = lambda s, a: sim.reach_outcome(physics.accurate, s, a, n, remat=False)
     differentiable = gradients.guard_gradient(
-        lambda s, a: sim.reach_outcome(physics.differentiable, s, a, n, remat), options
+        lambda s, a: sim.reach_outcome(
+            physics.differentiable, s, a, n, remat, options.solver_gradient
+        ),
+        options,
     )
     stop = jax.lax.stop_gradient
     dtype = physics.accurate.body_mass.dtype
