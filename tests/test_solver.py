@@ -5,9 +5,12 @@ The reacher's is the configuration its true mode trains through (arm.xml, its so
 ``sim.differentiable``, ``sim.reach_outcome``, both ``solver_gradient`` settings), in float64 and
 for 20 of a reach's 100 substeps: a sphere placed against the upright arm keeps contacts active
 from the first step, and the servos push segment 2 into it. The hexapod's is its true mode's
-time point (``dynamics.differentiable``: the force-limited step with the differentiable solver)
-from the settled pose, feet on the floor, for 20 of a time point's 200 substeps.
+time point (``dynamics.differentiable``: the force-limited step with the differentiable solver,
+the default implicit gradient) from the settled pose, feet on the floor, for 20 of a time
+point's 200 substeps.
 """
+
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -66,7 +69,7 @@ def test_step_matches_mjx_step_with_contacts():
 
 @pytest.mark.slow
 def test_reach_gradients_match_finite_differences_through_contacts():
-    """Both solver gradients (through the iterations, and implicit at the solution), one program."""
+    """Both solver gradients (through the iterations, and implicit at the solution)."""
     physics = reacher_sim.differentiable(gradients.GradientOptions(float64=True))
     weights = jnp.asarray(np.random.default_rng(0).normal(size=24))
 
@@ -76,16 +79,18 @@ def test_reach_gradients_match_finite_differences_through_contacts():
         )
         return jnp.vdot(weights, outcome)
 
-    both = jax.jit(
-        lambda a: {g: jax.value_and_grad(loss)(a, g) for g in solver.SOLVER_GRADIENTS},
-        compiler_options=_FAST,
-    )
-    results = both(jnp.asarray(ACTION))
+    # One program a setting: XLA compiles two small programs faster than one holding both.
+    programs = {
+        g: jax.jit(jax.value_and_grad(functools.partial(loss, solver_gradient=g)),
+                   compiler_options=_FAST)
+        for g in solver.SOLVER_GRADIENTS
+    }  # fmt: skip
     eps = 1e-6
-    at = lambda e: float(both(jnp.asarray(ACTION + e))["unrolled"][0])
+    at = lambda e: float(programs["implicit"](jnp.asarray(ACTION + e))[0])
     numeric = [(at(eps * e) - at(-eps * e)) / (2 * eps) for e in np.eye(8)]
-    for value, grad in results.values():
-        np.testing.assert_allclose(value, results["unrolled"][0], rtol=1e-10)
+    for program in programs.values():
+        value, grad = program(jnp.asarray(ACTION))
+        np.testing.assert_allclose(value, at(0.0), rtol=1e-10)
         assert np.all(np.isfinite(grad)) and np.max(np.abs(grad)) > 0
         np.testing.assert_allclose(grad, numeric, rtol=1e-4, atol=1e-6 * np.max(np.abs(numeric)))
 
@@ -101,8 +106,8 @@ def _settled_hexapod():
 
 
 @pytest.mark.slow
-def test_hexapod_gradients_match_finite_differences_through_foot_contacts():
-    """Both solver gradients, one program, as the reacher's."""
+def test_hexapod_gradient_matches_finite_differences_through_foot_contacts():
+    """The default solver gradient (implicit); the unrolled one is the reacher's solver code."""
     mj_model, settled = _settled_hexapod()
     options = gradients.GradientOptions(float64=True)
     physics = hexapod_dynamics.differentiable(options, settled, mj_model, N_SUBSTEPS)
@@ -110,25 +115,18 @@ def test_hexapod_gradients_match_finite_differences_through_foot_contacts():
     rng = np.random.default_rng(2)
     action = jnp.asarray(rng.uniform(-0.25, 0.25, 2 * HC.NUM_JOINTS))
 
-    def loss(action, solver_gradient):
+    def loss(action):
         data = hexapod_dynamics._time_point(
             physics.differentiable, physics.start_data, action, N_SUBSTEPS, physics.dt,
-            remat=False, differentiable=True, solver_gradient=solver_gradient,
+            remat=False, differentiable=True, solver_gradient=options.solver_gradient,
         )  # fmt: skip
         return jnp.vdot(weights, data.qpos), jnp.sum(data._impl.contact.dist < 0)
 
-    both = jax.jit(
-        lambda a: {
-            g: jax.value_and_grad(loss, has_aux=True)(a, g) for g in solver.SOLVER_GRADIENTS
-        },
-        compiler_options=_FAST,
-    )
-    results = both(action)
+    value_and_grad = jax.jit(jax.value_and_grad(loss, has_aux=True), compiler_options=_FAST)
+    (_, contacts), grad = value_and_grad(action)
+    assert int(contacts) > 0 and np.all(np.isfinite(grad)) and np.max(np.abs(grad)) > 0
     eps = 1e-6
-    at = lambda e: float(both(action + e)["unrolled"][0][0])
-    directions = rng.normal(size=(3, action.size))
-    numeric = [(at(eps * d) - at(-eps * d)) / (2 * eps) for d in directions]  # directional
-    for (value, contacts), grad in results.values():
-        np.testing.assert_allclose(value, results["unrolled"][0][0], rtol=1e-10)
-        assert int(contacts) > 0 and np.all(np.isfinite(grad)) and np.max(np.abs(grad)) > 0
-        np.testing.assert_allclose(directions @ np.asarray(grad), numeric, rtol=1e-4)
+    at = lambda e: float(value_and_grad(action + e)[0][0])
+    for direction in rng.normal(size=(3, action.size)):  # directional derivatives
+        numeric = (at(eps * direction) - at(-eps * direction)) / (2 * eps)
+        np.testing.assert_allclose(np.vdot(grad, direction), numeric, rtol=1e-4)
