@@ -60,9 +60,7 @@ QVEL_BLOWUP = 1e3  # rad/s; the servos settle every joint at well under 10 rad/s
 
 def _reach(model: mjx.Model, scene, action, n_substeps: int):
     """sim.reach_outcome's tip [3], with the largest |qvel| [n] and closest contact [n] per step."""
-    data = physics.cast(mjx.make_data(model), model.body_mass.dtype)
-    data = data.replace(mocap_pos=scene.mocap_pos.astype(data.mocap_pos.dtype))
-    data = mjx.kinematics(model, data).replace(ctrl=jnp.clip(action, -1.0, 1.0))
+    data = sim.rest_data(model, scene, action)
     step = gradients.step_fn(solver.step, True)
 
     def body(d, _):
@@ -190,9 +188,7 @@ def trace(n: int, n_substeps: int) -> dict:
     bad = ~np.isfinite(np.asarray(qvel)) | (np.asarray(qvel) > QVEL_BLOWUP)
     world = int(np.argmin(np.where(bad.any(1), bad.argmax(1), n_substeps)))
     scene = jax.tree.map(lambda x: x[world], scenes)
-    data = physics.cast(mjx.make_data(model), model.body_mass.dtype)
-    data = data.replace(mocap_pos=scene.mocap_pos)
-    data = mjx.kinematics(model, data).replace(ctrl=jnp.clip(actions[world], -1.0, 1.0))
+    data = sim.rest_data(model, scene, actions[world])
     step = jax.jit(solver.step)
     fields = ("qpos", "qvel", "qacc", "qacc_smooth", "qfrc_constraint", "_impl.efc_force")
     rows = []

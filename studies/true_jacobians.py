@@ -42,6 +42,7 @@ from mujoco import mjx  # noqa: E402
 
 from mjx_affordance import gradients, registry  # noqa: E402
 from mjx_affordance.algorithm import runs  # noqa: E402
+from mjx_affordance.robots.reacher import constants as RC  # noqa: E402
 from mjx_affordance.robots.reacher import dynamics, learner, sim  # noqa: E402
 
 SETTINGS = ("unrolled", "implicit")
@@ -102,16 +103,15 @@ def proposer(setting) -> dict:
 
 def _tip(model, scene, action, solver_gradient):
     """ONE world's tip [3] after a reach."""
-    return sim.reach_outcome(model, scene, action, 100, False, solver_gradient)[learner.TIP]
+    tip = sim.reach_outcome(model, scene, action, RC.N_SUBSTEPS, False, solver_gradient)
+    return tip[learner.TIP]
 
 
 def _closest_contact(model, scene, action):
     """ONE world's closest contact over the reach (negative: penetration), mjx.step."""
-    data = sim.physics.cast(mjx.make_data(model), F32)
-    data = mjx.kinematics(model, data.replace(mocap_pos=scene.mocap_pos.astype(F32)))
-    data = data.replace(ctrl=jnp.clip(action, -1.0, 1.0))
+    data = sim.rest_data(model, scene, action)
     body = lambda d, _: (mjx.step(model, d), jnp.min(d._impl.contact.dist))
-    return jnp.min(jax.lax.scan(body, data, None, length=100)[1])
+    return jnp.min(jax.lax.scan(body, data, None, length=RC.N_SUBSTEPS)[1])
 
 
 def worlds(setting, checked: int) -> dict:
@@ -127,17 +127,17 @@ def worlds(setting, checked: int) -> dict:
         jax.jit(jax.vmap(functools.partial(_closest_contact, physics32.accurate)))(scenes, actions)
     )
     out["closest_contact_quantiles"] = np.quantile(contact, [0, 0.1, 0.5, 0.9]).tolist()
-    jacobians = {}
+    jacobians, norms = {}, {}
     for name in SETTINGS:
         jac = jax.jacfwd(functools.partial(_tip, physics32.differentiable, solver_gradient=name),
                          argnums=1)  # fmt: skip
         start = time.perf_counter()
         jacobians[name] = np.asarray(jax.jit(jax.vmap(jac))(scenes, actions))
-        norms = np.linalg.norm(jacobians[name].reshape(s * g, -1), axis=1)
-        big = norms > 1e3
-        quantiles = np.nanquantile(norms, [0, 0.5, 0.9, 0.99, 1]).tolist()
+        norms[name] = np.linalg.norm(jacobians[name].reshape(s * g, -1), axis=1)
+        big = norms[name] > 1e3
+        quantiles = np.nanquantile(norms[name], [0, 0.5, 0.9, 0.99, 1]).tolist()
         out[name] = {
-            "finite": int(np.isfinite(norms).sum()),
+            "finite": int(np.isfinite(norms[name]).sum()),
             "norm_quantiles": dict(zip(("0", "50", "90", "99", "100"), quantiles, strict=True)),
             "above_1e3": int(big.sum()),
             # The closest contact of those worlds' reaches (negative: penetration).
@@ -146,12 +146,11 @@ def worlds(setting, checked: int) -> dict:
             "seconds_with_compile": round(time.perf_counter() - start, 1),
         }  # fmt: skip
         print(name, out[name], flush=True)
-    unrolled = np.linalg.norm(jacobians["unrolled"].reshape(s * g, -1), axis=1)
-    order = np.argsort(-np.nan_to_num(unrolled, nan=np.inf))
+    order = np.argsort(-np.nan_to_num(norms["unrolled"], nan=np.inf))
     rng = np.random.default_rng(0)
     rest = rng.choice(order[checked:], checked, replace=False)
     rows = np.concatenate([order[:checked], rest])
-    out["checked"] = _finite_differences(scenes, actions, rows, jacobians, contact)
+    out["checked"] = _finite_differences(scenes, actions, rows, jacobians, contact, g)
     return out
 
 
@@ -168,12 +167,12 @@ def _central_differences(scenes, actions, rows) -> dict:
     return out
 
 
-def _finite_differences(scenes, actions, rows, jacobians, contact) -> list[dict]:
-    """Central differences of the accurate float64 solver's tip at ``rows``, against each
-    setting's Jacobian (relative Frobenius error)."""
+def _finite_differences(scenes, actions, rows, jacobians, contact, g: int) -> list[dict]:
+    """Central differences of the accurate float64 solver's tip at ``rows`` (worlds of ``g``
+    grid points a scene), against each setting's Jacobian (relative Frobenius error)."""
     with jax.enable_x64(True):
         fd = _central_differences(scenes, actions, rows)
-    checked = [{"world": int(r), "scene": int(r) // 81, "closest_contact": float(contact[r])}
+    checked = [{"world": int(r), "scene": int(r) // g, "closest_contact": float(contact[r])}
                for r in rows]  # fmt: skip
     for eps, numeric in fd.items():
         for i, row in enumerate(checked):

@@ -47,9 +47,7 @@ def _scene() -> reacher.Scene:
 
 
 def _start(model: mjx.Model) -> mjx.Data:
-    data = reacher_sim.physics.cast(mjx.make_data(model), jnp.float64)
-    data = data.replace(mocap_pos=_scene().mocap_pos.astype(jnp.float64))
-    return mjx.kinematics(model, data).replace(ctrl=jnp.asarray(ACTION))
+    return reacher_sim.rest_data(model, _scene(), jnp.asarray(ACTION))
 
 
 @pytest.mark.slow

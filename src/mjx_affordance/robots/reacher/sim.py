@@ -218,6 +218,14 @@ def differentiable(
     return DifferentiablePhysics(model, gradients.differentiable_copy(model, options), n_substeps)
 
 
+def rest_data(model: mjx.Model, scene: env.Scene, action) -> mjx.Data:
+    """ONE world at rest in ``scene`` (the model's dtype), holding ``action`` [8] (clipped)."""
+    data = physics.cast(mjx.make_data(model), model.body_mass.dtype)
+    data = data.replace(mocap_pos=scene.mocap_pos.astype(data.mocap_pos.dtype))
+    data = mjx.kinematics(model, data)
+    return data.replace(ctrl=jnp.clip(action, -1.0, 1.0).astype(data.qpos.dtype))
+
+
 def reach_outcome(
     model: mjx.Model, scene: env.Scene, action, n_substeps: int, remat: bool,
     solver_gradient: solver.SolverGradient = "unrolled",
@@ -225,10 +233,7 @@ def reach_outcome(
     """ONE world: the outcome [24] of holding ``action`` [8] from rest in ``scene`` (in the
     model's dtype, rematerialising each step with ``remat``; the solver's gradient
     ``solver_gradient``, ``solver.step``)."""
-    data = physics.cast(mjx.make_data(model), model.body_mass.dtype)
-    data = data.replace(mocap_pos=scene.mocap_pos.astype(data.mocap_pos.dtype))
-    data = mjx.kinematics(model, data)
-    data = data.replace(ctrl=jnp.clip(action, -1.0, 1.0).astype(data.qpos.dtype))
+    data = rest_data(model, scene, action)
     step = functools.partial(solver.step, gradient=solver_gradient)  # mjx.step's values
     step = gradients.step_fn(step, remat)
     data, _ = jax.lax.scan(lambda d, _: (step(model, d), None), data, None, length=n_substeps)
